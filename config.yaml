@@ -1,0 +1,14 @@
+# mlspipe default experiment: runs without ../shared, on data generated in code.
+# Every key is documented (with its default) in workflow/schemas/config.schema.yaml.
+# Other experiments: config/*.yaml, run with `snakemake --cores 2 --configfile config/NAME.yaml`.
+
+curves:
+  # Generated curves lie within about [-1, 1]^2, so one sigma list suits them all.
+  datasets:
+    ellipse: {generate: {shape: ellipse, n: 120, noise: 0.01, seed: 1}}
+    sine:    {generate: {shape: sine, n: 101, noise: 0.01, seed: 2}}
+    square:  {generate: {shape: square, n: 160, noise: 0.005, seed: 3}}
+  sigmas: [0.04, 0.08, 0.16]
+  resolution: 256
+  margin: 0.15
+  cutoff: 3.0

@@ -1,0 +1,41 @@
+"""mlspipe: Moving Least Squares geometry processing on curves, meshes and images.
+
+The top-level namespace is light: heavy dependencies (Open3D, PyMeshLab, OpenCV,
+matplotlib) are imported only by the functions that need them.
+
+Public names
+------------
+IMLSSurface
+    Implicit MLS surface (constant local fit) of oriented points, built once,
+    evaluated anywhere (``mlspipe.mls``).
+RadiusSearch, Neighbors
+    Open3D KD-tree radius search returning CSR arrays (``mlspipe.neighbors``).
+read_points, write_points
+    Oriented point sets from CSV, .mat, .xyzn, .ply (``mlspipe.io``).
+"""
+
+__version__ = "0.1.0"
+
+__all__ = ["IMLSSurface", "MLSResult", "RadiusSearch", "Neighbors",
+           "read_points", "write_points", "__version__"]
+
+_LAZY = {
+    "IMLSSurface": "mlspipe.mls",
+    "MLSResult": "mlspipe.mls",
+    "RadiusSearch": "mlspipe.neighbors",
+    "Neighbors": "mlspipe.neighbors",
+    "read_points": "mlspipe.io",
+    "write_points": "mlspipe.io",
+}
+
+
+def __getattr__(name):
+    if name in _LAZY:
+        import importlib
+
+        return getattr(importlib.import_module(_LAZY[name]), name)
+    raise AttributeError(f"module 'mlspipe' has no attribute {name!r}")
+
+
+def __dir__():
+    return sorted(list(globals()) + list(_LAZY))

@@ -1,0 +1,88 @@
+# Shared set-up of the workflow: config validation, sweep expansion, helpers. No rules here.
+import sys
+from pathlib import Path
+
+from snakemake.utils import validate
+
+
+report: "../report/workflow.rst"
+
+
+validate(config, schema="../schemas/config.schema.yaml", set_default=True)
+
+# Rules call the `mlspipe` command installed beside the Python that runs Snakemake
+# (the project's .venv), even when that venv is not activated.
+shell.prefix(f'set -euo pipefail; export PATH="{Path(sys.executable).parent}:$PATH"; ')
+
+RESULTS = "results"
+LOGS = f"{RESULTS}/logs"
+BENCH = f"{RESULTS}/benchmarks"
+
+
+wildcard_constraints:
+    dataset=r"[A-Za-z0-9_.-]+",
+    sigma=r"[0-9.eE+-]+",
+
+
+def fmt(value):
+    """Number as it appears in file names: 0.1 -> '0.1', 1e-05 -> '1e-05'."""
+    return f"{float(value):g}"
+
+
+def data_path(path):
+    """A dataset path from the config; '{shared_data}' expands to config['shared_data']."""
+    return path.format(shared_data=config["shared_data"])
+
+
+# --- curves -------------------------------------------------------------------------
+
+
+def curve_datasets():
+    out = config["curves"]["datasets"]
+    for name, spec in out.items():
+        if ("path" in spec) == ("generate" in spec):
+            raise ValueError(
+                f"config curves.datasets.{name}: give exactly one of 'path' or 'generate'"
+            )
+    return out
+
+
+def curve_sigmas(dataset):
+    spec = curve_datasets()[dataset]
+    return [fmt(s) for s in spec.get("sigmas", config["curves"]["sigmas"])]
+
+
+def curve_source(wildcards):
+    spec = curve_datasets()[wildcards.dataset]
+    if "path" in spec:
+        return data_path(spec["path"])
+    return f"{RESULTS}/curves/{wildcards.dataset}/generated.csv"
+
+
+def generate_args(wildcards):
+    spec = dict(curve_datasets()[wildcards.dataset]["generate"])
+    args = [f"--shape {spec.pop('shape')}"]
+    args += [f"--{key.replace('_', '-')} {value}" for key, value in spec.items()]
+    return " ".join(args)
+
+
+def curve_fields(wildcards):
+    return expand(
+        "{results}/curves/{dataset}/field/sigma~{sigma}.npz",
+        results=RESULTS,
+        dataset=wildcards.dataset,
+        sigma=curve_sigmas(wildcards.dataset),
+    )
+
+
+def curve_targets():
+    targets = []
+    for name in curve_datasets():
+        targets += expand(
+            "{results}/curves/{dataset}/figures/field_sigma~{sigma}.png",
+            results=RESULTS,
+            dataset=name,
+            sigma=curve_sigmas(name),
+        )
+        targets.append(f"{RESULTS}/curves/{name}/figures/sweep.png")
+    return targets
