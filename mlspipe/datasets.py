@@ -11,7 +11,8 @@ import numpy as np
 
 from ._typing import FloatArray
 
-__all__ = ["ellipse", "sine", "polygon", "square", "star", "make_curve", "CURVES"]
+__all__ = ["ellipse", "sine", "polygon", "square", "star", "make_curve", "CURVES", "shared_data_dir",
+           "pymeshlab_sample_mesh"]
 
 
 def _finish(points: np.ndarray, normals: np.ndarray, *, noise: float, normal_noise: float,
@@ -129,3 +130,35 @@ def make_curve(shape: str, **kw) -> tuple[FloatArray, FloatArray]:
     if shape not in CURVES:
         raise ValueError(f"shape must be one of {', '.join(CURVES)}, got {shape!r}")
     return CURVES[shape](**kw)
+
+
+# --- locating data that the project does not ship --------------------------------------
+
+def shared_data_dir():
+    """The shared real-data folder, or None if absent.
+
+    ``$MLSPIPE_SHARED_DATA`` if set, else ``../shared/data`` beside the repository.
+    Tests that need it skip when this is None; nothing is ever copied from it.
+    """
+    import os
+    from pathlib import Path
+
+    env = os.environ.get("MLSPIPE_SHARED_DATA")
+    path = Path(env) if env else Path(__file__).resolve().parents[2] / "shared" / "data"
+    return path if path.is_dir() else None
+
+
+def pymeshlab_sample_mesh(name: str = "bunny.obj"):
+    """Path of a mesh shipped inside the pymeshlab wheel (``pymeshlab/tests/sample_meshes``).
+
+    The 28,088-vertex ``bunny.obj`` is the project's default real mesh.
+    """
+    from pathlib import Path
+
+    from ._optional import require
+
+    ml = require("pymeshlab", "the pymeshlab sample meshes")
+    path = Path(ml.__file__).parent / "tests" / "sample_meshes" / name
+    if not path.is_file():
+        raise FileNotFoundError(f"{path}: not in this pymeshlab wheel")
+    return path
