@@ -13,7 +13,7 @@ import csv
 import os
 import tempfile
 from pathlib import Path
-from typing import Iterator
+from typing import Iterator, NamedTuple
 
 import numpy as np
 
@@ -21,10 +21,13 @@ from ._optional import require
 from ._typing import BoolArray, FloatArray, PathType
 
 __all__ = ["InputError", "read_points", "write_points", "save_field", "load_field", "atomic_path",
-           "POINT_FORMATS"]
+           "TriMesh", "read_mesh", "write_mesh", "POINT_FORMATS", "MESH_FORMATS"]
 
 #: File extensions :func:`read_points` understands.
 POINT_FORMATS = (".csv", ".mat", ".xyzn", ".ply", ".pcd")
+
+#: File extensions :func:`read_mesh` and :func:`write_mesh` understand.
+MESH_FORMATS = (".off", ".ply", ".obj")
 
 _CSV_COLUMNS = {2: ("x", "y", "nx", "ny"), 3: ("x", "y", "z", "nx", "ny", "nz")}
 
@@ -146,13 +149,37 @@ def _read_open3d(path: Path) -> tuple[np.ndarray, np.ndarray]:
 
 @contextlib.contextmanager
 def _quiet_open3d(o3d):
-    """Silence Open3D's own warnings while reading: we report failures ourselves."""
+    """Silence Open3D (and the C libraries it calls, which print to fd 2) while it
+    reads or writes: failures are detected and reported by the callers, in one line."""
     level = o3d.utility.get_verbosity_level()
     o3d.utility.set_verbosity_level(o3d.utility.VerbosityLevel.Error)
+    saved = os.dup(2)
     try:
-        yield
+        with open(os.devnull, "w") as devnull:
+            os.dup2(devnull.fileno(), 2)
+            yield
     finally:
+        os.dup2(saved, 2)
+        os.close(saved)
         o3d.utility.set_verbosity_level(level)
+
+
+def _ply_counts(path: Path) -> dict[str, int]:
+    """Element counts announced by a PLY header (to detect truncated files)."""
+    counts: dict[str, int] = {}
+    with open(path, "rb") as fh:
+        if fh.readline().strip() != b"ply":
+            raise InputError(path, "not a PLY file (first line must be 'ply')")
+        for raw in fh:
+            line = raw.decode("ascii", errors="replace").split()
+            if line[:1] == ["element"] and len(line) == 3:
+                try:
+                    counts[line[1]] = int(line[2])
+                except ValueError:
+                    raise InputError(path, f"bad PLY header line {' '.join(line)!r}") from None
+            elif line[:1] == ["end_header"]:
+                return counts
+    raise InputError(path, "PLY header has no end_header")
 
 
 def read_points(path: PathType) -> tuple[FloatArray, FloatArray]:
@@ -254,3 +281,209 @@ def load_field(path: PathType) -> dict[str, np.ndarray]:
     if not np.isfinite(f).all():
         raise InputError(path, "f contains non-finite values")
     return out
+
+
+# --- triangle meshes --------------------------------------------------------------------
+
+class TriMesh(NamedTuple):
+    """A triangle mesh as plain arrays.
+
+    Attributes
+    ----------
+    vertices : (n, 3) float64 ndarray
+    faces : (m, 3) int64 ndarray
+        Vertex indices; ``m`` may be 0 (a point cloud).
+    normals : (n, 3) float64 ndarray or None
+        Per-vertex unit normals from the file, None if it has none.
+    """
+
+    vertices: FloatArray
+    faces: np.ndarray
+    normals: FloatArray | None
+
+
+def read_mesh(path: PathType) -> TriMesh:
+    """Read a triangle mesh (``.off`` including NOFF, ``.ply``, ``.obj``).
+
+    ``.ply`` is read with Open3D, ``.obj`` with PyMeshLab (Open3D renumbers OBJ
+    vertices) and ``.off`` by a strict reader here (Open3D's accepts truncated
+    files); vertex order is kept as in the file, polygons are fan-triangulated. Stored vertex normals, if any, are
+    returned renormalised to unit length (the exercise's NOFF normals are not).
+
+    Raises
+    ------
+    InputError
+        Missing file, unknown format, no vertices, faces out of range, non-finite
+        values, or zero-length stored normals.
+    """
+    path = Path(path)
+    _check_exists(path)
+    suffix = path.suffix.lower()
+    if suffix not in MESH_FORMATS:
+        raise InputError(path, f"unknown mesh format {suffix!r} (known: {', '.join(MESH_FORMATS)})")
+    if suffix == ".obj":
+        vertices, faces, raw = _read_obj(path)
+    elif suffix == ".off":
+        vertices, faces, raw = _read_off(path)
+    else:
+        o3d = require("open3d", "reading meshes")
+        with _quiet_open3d(o3d):
+            mesh = o3d.io.read_triangle_mesh(str(path))
+        vertices = np.asarray(mesh.vertices, np.float64).copy()
+        faces = np.asarray(mesh.triangles, np.int64).reshape(-1, 3).copy()
+        raw = np.asarray(mesh.vertex_normals, np.float64) if mesh.has_vertex_normals() else None
+        announced = _ply_counts(path)
+        nv, nf = announced.get("vertex", 0), announced.get("face", 0)
+        if len(vertices) != nv or len(faces) < nf:
+            raise InputError(path, f"truncated or malformed: header announces {nv} vertices and {nf} faces, "
+                                   f"Open3D read {len(vertices)} and {len(faces)}")
+    if vertices.shape[0] == 0:
+        raise InputError(path, "Open3D read no vertices (malformed or empty file)")
+    bad = np.flatnonzero(~np.isfinite(vertices).all(axis=1))
+    if bad.size:
+        raise InputError(path, f"vertex {bad[0]} has non-finite coordinates {vertices[bad[0]].tolist()}")
+    if faces.size and (faces.min() < 0 or faces.max() >= vertices.shape[0]):
+        raise InputError(path, f"face indices out of range 0..{vertices.shape[0] - 1}")
+    normals = None
+    if raw is not None:
+        length = np.linalg.norm(raw, axis=1)
+        zero = np.flatnonzero(~(length > 0) | ~np.isfinite(length))
+        if zero.size:
+            raise InputError(path, f"{zero.size} stored vertex normal(s) are zero or non-finite "
+                                   f"(first at vertex {zero[0]})")
+        normals = raw / length[:, None]
+    return TriMesh(vertices, faces, normals)
+
+
+def _read_off(path: Path):
+    """Strict OFF / NOFF reader (Open3D's returns uninitialised values for a truncated
+    file). Accepts comments, the counts on the keyword's line, colours after the
+    coordinates, and polygons (fan-triangulated)."""
+    with open(path, encoding="utf-8", errors="replace") as fh:
+        lines = [ln.split("#", 1)[0].split() for ln in fh]
+    lines = [(no, t) for no, t in enumerate(lines, start=1) if t]
+    if not lines or not lines[0][1][0].upper().endswith("OFF"):
+        raise InputError(path, "not an OFF file (first keyword must be OFF, NOFF, COFF, ...)")
+    keyword = lines[0][1][0].upper()
+    has_normals = keyword.startswith("N") or keyword.startswith("CN")
+    rest = lines[0][1][1:]
+    pos = 1
+    if not rest:
+        if len(lines) < 2:
+            raise InputError(path, "missing the line of counts (vertices faces edges)")
+        rest, pos = lines[1][1], 2
+    try:
+        nv, nf = int(rest[0]), int(rest[1])
+    except (ValueError, IndexError):
+        raise InputError(path, f"bad counts line {' '.join(rest)!r} (expected: vertices faces edges)") from None
+    if nv < 0 or nf < 0:
+        raise InputError(path, f"negative counts {nv} {nf}")
+    if len(lines) < pos + nv + nf:
+        raise InputError(path, f"truncated: header announces {nv} vertices and {nf} faces, "
+                               f"file has {len(lines) - pos} data lines")
+    width = 6 if has_normals else 3
+    data = np.empty((nv, width))
+    for k in range(nv):
+        no, tok = lines[pos + k]
+        if len(tok) < width:
+            raise InputError(path, f"line {no}: expected {width} numbers for a vertex, got {len(tok)}")
+        try:
+            data[k] = [float(t) for t in tok[:width]]
+        except ValueError:
+            raise InputError(path, f"line {no}: not a number in {' '.join(tok)!r}") from None
+    tris = []
+    for k in range(nf):
+        no, tok = lines[pos + nv + k]
+        try:
+            count = int(tok[0])
+            idx = [int(t) for t in tok[1:1 + count]]
+        except ValueError:
+            raise InputError(path, f"line {no}: bad face {' '.join(tok)!r}") from None
+        if count < 3 or len(idx) != count:
+            raise InputError(path, f"line {no}: a face needs a count >= 3 and that many indices")
+        tris.extend((idx[0], idx[j], idx[j + 1]) for j in range(1, count - 1))
+    faces = np.asarray(tris, np.int64).reshape(-1, 3)
+    return data[:, :3].copy(), faces, (data[:, 3:6].copy() if has_normals else None)
+
+
+def _read_obj(path: Path):
+    """OBJ through PyMeshLab, which keeps the file's vertex order (Open3D's reader
+    renumbers vertices by first use in the faces). Normals only if the file has ``vn``."""
+    ml = require("pymeshlab", "reading .obj meshes")
+    ms = ml.MeshSet()
+    try:
+        ms.load_new_mesh(str(path))
+    except ml.PyMeshLabException as exc:
+        detail = " ".join(str(exc).split())
+        raise InputError(path, f"not a readable OBJ mesh ({detail})") from None
+    m = ms.current_mesh()
+    vertices = np.array(m.vertex_matrix(), np.float64)
+    faces = np.array(m.face_matrix(), np.int64).reshape(-1, 3)
+    with open(path, encoding="utf-8", errors="replace") as fh:
+        has_vn = any(line.startswith("vn ") for line in fh)
+    raw = np.array(m.vertex_normal_matrix(), np.float64) if has_vn else None
+    return vertices, faces, raw
+
+
+def _write_text_mesh(fh, suffix: str, vertices: np.ndarray, faces: np.ndarray, normals: np.ndarray | None):
+    if suffix == ".off":
+        fh.write("NOFF\n" if normals is not None else "OFF\n")
+        fh.write(f"{len(vertices)} {len(faces)} 0\n")
+        rows = vertices if normals is None else np.hstack([vertices, normals])
+        np.savetxt(fh, rows, fmt="%.17g")
+        if len(faces):
+            np.savetxt(fh, np.hstack([np.full((len(faces), 1), 3), faces]), fmt="%d")
+    else:  # .obj
+        fh.write("# written by mlspipe\n")
+        np.savetxt(fh, vertices, fmt="v %.17g %.17g %.17g")
+        if normals is not None:
+            np.savetxt(fh, normals, fmt="vn %.17g %.17g %.17g")
+            np.savetxt(fh, np.repeat(faces + 1, 2, axis=1), fmt="f %d//%d %d//%d %d//%d")
+        elif len(faces):
+            np.savetxt(fh, faces + 1, fmt="f %d %d %d")
+
+
+def write_mesh(path: PathType, vertices: FloatArray, faces: np.ndarray, normals: FloatArray | None = None) -> None:
+    """Write a triangle mesh; the format follows the extension (``.off``, ``.ply``, ``.obj``).
+
+    ``.off`` (NOFF when normals are given) and ``.obj`` are written here with 17
+    significant digits (Open3D's writers keep only 6); ``.ply`` is Open3D's binary
+    PLY with float64 coordinates. Connectivity is written as given.
+
+    Raises
+    ------
+    ValueError
+        Unknown extension, wrong shapes, face indices out of range or non-finite values.
+    """
+    path = Path(path)
+    suffix = path.suffix.lower()
+    if suffix not in MESH_FORMATS:
+        raise ValueError(f"{path}: unknown mesh format {suffix!r} (known: {', '.join(MESH_FORMATS)})")
+    vertices = np.asarray(vertices, np.float64)
+    faces = np.asarray(faces, np.int64).reshape(-1, 3)
+    if vertices.ndim != 2 or vertices.shape[1] != 3:
+        raise ValueError(f"vertices must have shape (n, 3), got {vertices.shape}")
+    if not np.isfinite(vertices).all():
+        raise ValueError("vertices must be finite (refusing to write NaN or inf)")
+    if faces.size and (faces.min() < 0 or faces.max() >= len(vertices)):
+        raise ValueError(f"faces must index vertices 0..{len(vertices) - 1}")
+    if normals is not None:
+        normals = np.asarray(normals, np.float64)
+        if normals.shape != vertices.shape or not np.isfinite(normals).all():
+            raise ValueError(f"normals must be finite with shape {vertices.shape}, got {normals.shape}")
+    with atomic_path(path) as tmp:
+        if suffix == ".ply":
+            o3d = require("open3d", "writing .ply meshes")
+            mesh = o3d.geometry.TriangleMesh(o3d.utility.Vector3dVector(vertices),
+                                             o3d.utility.Vector3iVector(faces.astype(np.int32)))
+            if normals is not None:
+                mesh.vertex_normals = o3d.utility.Vector3dVector(normals)
+            with _quiet_open3d(o3d):
+                ok = o3d.io.write_triangle_mesh(str(tmp), mesh, write_ascii=False, compressed=False,
+                                                write_vertex_normals=normals is not None,
+                                                write_vertex_colors=False, write_triangle_uvs=False)
+            if not ok:
+                raise OSError(f"{path}: Open3D failed to write the mesh")
+        else:
+            with open(tmp, "w", encoding="ascii") as fh:
+                _write_text_mesh(fh, suffix, vertices, faces, normals)
