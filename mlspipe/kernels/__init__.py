@@ -8,3 +8,13 @@ imls
     Implicit MLS with a constant local fit: f, grad f, on CSR neighbour lists and
     on regular 2D grids.
 """
+
+import os as _os
+
+import numba as _numba
+
+# Open3D ships an older TBB than numba accepts; prefer OpenMP, then numba's own
+# work queue, so that numba neither warns nor picks TBB. An explicit
+# NUMBA_THREADING_LAYER from the user wins.
+if "NUMBA_THREADING_LAYER" not in _os.environ:
+    _numba.config.THREADING_LAYER_PRIORITY = ["omp", "workqueue", "tbb"]

@@ -1,0 +1,135 @@
+"""Helpers shared by the benchmark scripts: timing, peak memory, test meshes, tables.
+
+Benchmarks print tables; they never assert. Run one with ``.venv/bin/python benchmarks/bench_X.py``.
+"""
+
+from __future__ import annotations
+
+import gc
+import os
+import sys
+import threading
+import time
+from pathlib import Path
+from typing import Callable, Sequence
+
+import numpy as np
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+
+_PAGE = os.sysconf("SC_PAGE_SIZE")
+
+
+def _rss() -> int:
+    with open("/proc/self/statm") as fh:
+        return int(fh.read().split()[1]) * _PAGE
+
+
+class PeakMemory:
+    """Peak resident memory above the starting level while the block runs, sampled every 2 ms.
+
+    Sees native allocations (numba, Open3D, PyMeshLab) that ``tracemalloc`` misses.
+    """
+
+    def __enter__(self):
+        gc.collect()
+        self.start = _rss()
+        self.peak = self.start
+        self._stop = threading.Event()
+        self._thread = threading.Thread(target=self._sample, daemon=True)
+        self._thread.start()
+        return self
+
+    def _sample(self):
+        while not self._stop.is_set():
+            self.peak = max(self.peak, _rss())
+            time.sleep(0.002)
+
+    def __exit__(self, *exc):
+        self._stop.set()
+        self._thread.join()
+        self.peak = max(self.peak, _rss())
+
+    @property
+    def mb(self) -> float:
+        return (self.peak - self.start) / 2**20
+
+
+def measure(fn: Callable[[], object], *, repeat: int = 3, warmup: int = 1) -> tuple[float, float, object]:
+    """Best wall time (s) of ``repeat`` runs after ``warmup`` runs, peak extra memory (MB), last result."""
+    result = None
+    for _ in range(warmup):
+        result = fn()
+    best = float("inf")
+    peak = 0.0
+    for _ in range(repeat):
+        with PeakMemory() as mem:
+            t0 = time.perf_counter()
+            result = fn()
+            best = min(best, time.perf_counter() - t0)
+        peak = max(peak, mem.mb)
+    return best, peak, result
+
+
+def print_table(headers: Sequence[str], rows: Sequence[Sequence[object]], *, title: str | None = None) -> None:
+    """Print a Markdown table (pasteable into the README/docs)."""
+    def cell(v):
+        if isinstance(v, float):
+            return f"{v:.4g}"
+        return str(v)
+
+    body = [[cell(v) for v in r] for r in rows]
+    widths = [max(len(h), *(len(r[i]) for r in body)) for i, h in enumerate(headers)]
+    if title:
+        print(f"\n### {title}\n")
+    print("| " + " | ".join(h.ljust(w) for h, w in zip(headers, widths)) + " |")
+    print("|" + "|".join("-" * (w + 2) for w in widths) + "|")
+    for r in body:
+        print("| " + " | ".join(c.rjust(w) for c, w in zip(r, widths)) + " |")
+    sys.stdout.flush()
+
+
+def machine_line() -> str:
+    """One line naming the machine and library versions, printed above each table."""
+    import platform
+
+    import numba
+
+    import mlspipe
+
+    parts = [f"{os.cpu_count()} cores", platform.python_version(), f"mlspipe {mlspipe.__version__}",
+             f"numba {numba.__version__} ({numba.get_num_threads()} threads)"]
+    from importlib.metadata import PackageNotFoundError, version
+
+    for dist in ("open3d-cpu", "open3d", "pymeshlab", "opencv-contrib-python-headless"):
+        try:
+            parts.append(f"{dist} {version(dist)}")
+        except PackageNotFoundError:
+            pass
+    return ", ".join(parts)
+
+
+def bunny_levels(levels: int = 3):
+    """The pymeshlab bunny (28,088 vertices) and its midpoint subdivisions (112k, 449k, ...).
+
+    Returns a list of ``(vertices, faces, unit_normals)``; normals are area-weighted
+    vertex normals of each level, computed by Open3D.
+    """
+    import open3d as o3d
+
+    from mlspipe.datasets import pymeshlab_sample_mesh
+    from mlspipe.io import read_mesh
+
+    m = read_mesh(pymeshlab_sample_mesh("bunny.obj"))
+    mesh = o3d.geometry.TriangleMesh(o3d.utility.Vector3dVector(m.vertices),
+                                     o3d.utility.Vector3iVector(m.faces.astype(np.int32)))
+    out = []
+    for level in range(levels):
+        if level:
+            mesh = mesh.subdivide_midpoint(number_of_iterations=1)
+        mesh.compute_vertex_normals()
+        v = np.asarray(mesh.vertices).copy()
+        f = np.asarray(mesh.triangles).astype(np.int64)
+        n = np.asarray(mesh.vertex_normals).copy()
+        out.append((v, f, n / np.linalg.norm(n, axis=1, keepdims=True)))
+    return out
