@@ -16,7 +16,7 @@ from ._typing import ArrayLike, BoolArray, FloatArray
 from ._validate import as_points, positive, unit_normals
 from .kernels import imls as _imls
 
-__all__ = ["IMLSSurface", "MLSResult"]
+__all__ = ["IMLSSurface", "MLSResult", "Projection"]
 
 log = logging.getLogger(__name__)
 
@@ -41,6 +41,47 @@ class MLSResult(NamedTuple):
     value: FloatArray
     gradient: FloatArray | None
     defined: BoolArray
+
+
+class Projection(NamedTuple):
+    """Result of :meth:`IMLSSurface.project`.
+
+    Attributes
+    ----------
+    points : (m, d) float64 ndarray
+        Projected positions (a query whose f was undefined stays where it was).
+    undefined : (m,) bool ndarray
+        True where some step found no sample within the cut-off (the query was
+        left where it was at that step).
+    iterations : (m,) int64 ndarray
+        Steps made per query (fewer than asked only where ``undefined``).
+    researched : int
+        Queries that moved farther than the search margin and were searched again.
+    """
+
+    points: FloatArray
+    undefined: BoolArray
+    iterations: np.ndarray
+    researched: int
+
+
+def _cells(points: FloatArray, size: float) -> tuple[np.ndarray, np.ndarray, FloatArray]:
+    """Group points in cubic cells of side ``size``.
+
+    Returns ``order`` (point indices sorted by cell), ``cell_ptr`` (the points of
+    cell ``c`` are ``order[cell_ptr[c]:cell_ptr[c + 1]]``) and the cells' centres.
+    """
+    lo = points.min(axis=0)
+    ijk = np.floor((points - lo) / size).astype(np.int64)
+    span = ijk.max(axis=0) + 1
+    key = np.ravel_multi_index(ijk.T, tuple(int(s) for s in span)) if np.prod(span.astype(float)) < 2**62 \
+        else np.unique(ijk, axis=0, return_inverse=True)[1].ravel()
+    order = np.argsort(key, kind="stable")
+    sk = key[order]
+    starts = np.flatnonzero(np.r_[True, sk[1:] != sk[:-1]])
+    cell_ptr = np.r_[starts, sk.size].astype(np.int64)
+    centres = lo + (ijk[order[starts]] + 0.5) * size
+    return order.astype(np.int64), cell_ptr, centres
 
 
 class IMLSSurface:
@@ -119,6 +160,95 @@ class IMLSSurface:
             if gradient:
                 grad[rows] = g
         return MLSResult(value, grad, defined)
+
+    def project(self, queries: ArrayLike, *, iterations: int = 1, margin: float | None = None,
+                cell: float | None = None, target_pairs: int = 1 << 23, progress: bool = False) -> Projection:
+        r"""Move queries onto the zero set: ``x <- x - f(x) grad f(x)``, ``iterations`` times.
+
+        f and grad f always come from this surface's samples (the original
+        vertices and normals when smoothing a mesh), so each query moves
+        independently of the others. A query with no sample within the cut-off
+        at some step stays where it is then and is reported in ``undefined``.
+
+        Queries are grouped in cubic cells of side ``cell``; each cell is searched
+        once (Open3D fixed-radius search around the cell's centre, radius
+        ``cutoff * sigma + margin + cell * sqrt(d) / 2``) and all steps of its
+        queries then run in one numba kernel on that candidate list, with the
+        exact cut-off test on recomputed distances. Queries that move farther
+        than ``margin`` from where they were searched are searched again from
+        their new place. Cells are processed in chunks of about ``target_pairs``
+        candidate pairs, so memory stays bounded.
+
+        Parameters
+        ----------
+        queries : (m, d) array_like
+            Points to project.
+        iterations : int
+            Projection steps (>= 0).
+        margin : float, optional
+            Distance a query may move before it is searched again
+            (default ``sigma / 2``).
+        cell : float, optional
+            Side of the query cells (default ``1.5 * sigma``; larger cells search
+            less but test more candidates per step).
+        target_pairs : int
+            Candidate pairs per chunk (memory bound, 16 bytes each).
+        progress : bool
+            Log each chunk at INFO level (default: DEBUG).
+
+        Returns
+        -------
+        Projection
+        """
+        from .neighbors import RadiusSearch
+
+        q = as_points(queries, "queries", dims=(self.dim,), min_rows=0)
+        iterations = int(iterations)
+        if iterations < 0:
+            raise ValueError(f"iterations must be >= 0, got {iterations}")
+        margin = 0.5 * self.sigma if margin is None else positive(margin, "margin")
+        cell = 1.5 * self.sigma if cell is None else positive(cell, "cell")
+        out = q.copy()
+        m = q.shape[0]
+        undefined = np.zeros(m, dtype=bool)
+        done = np.zeros(m, np.int64)
+        if m == 0 or iterations == 0:
+            return Projection(out, undefined, done, 0)
+        radius = (self.support + margin + 0.5 * cell * np.sqrt(self.dim)) * _RADIUS_SLACK
+        search = RadiusSearch(self.points, radius=radius)
+        say = log.info if progress else log.debug
+        todo = np.arange(m)
+        researched = 0
+        rounds = 0
+        while todo.size:
+            start = out[todo]
+            order, cell_ptr, centres = _cells(start, cell)
+            ncell = cell_ptr.size - 1
+            left = iterations - done[todo]
+            sub_out = start.copy()
+            sub_done = np.zeros(todo.size, np.int64)
+            sub_status = np.zeros(todo.size, np.int8)
+            for rows, nb in search.query_chunks(centres, target_pairs=target_pairs, first_chunk=2048):
+                c_ptr = cell_ptr[rows.start:rows.stop + 1]
+                o, dn, st = _imls.imls_project_cells(
+                    start, self.points, self.normals, order[c_ptr[0]:c_ptr[-1]], c_ptr - c_ptr[0],
+                    nb.indptr, nb.indices, sigma=self.sigma, cutoff=self.cutoff, margin=margin,
+                    iterations=left, out=sub_out)
+                sel = order[c_ptr[0]:c_ptr[-1]]
+                sub_done[sel], sub_status[sel] = dn[sel], st[sel]
+                say("projection: cells %d-%d of %d (%d queries, %.0f candidates per cell)", rows.start,
+                    rows.stop, ncell, sel.size, nb.indices.size / max(rows.stop - rows.start, 1))
+            out[todo] = sub_out
+            done[todo] += sub_done
+            undefined[todo[sub_status == 1]] = True
+            todo = todo[sub_status == 2]
+            researched += todo.size
+            rounds += 1
+            if todo.size:
+                say("projection: %d queries moved more than the margin %.3g; searching again", todo.size, margin)
+            if rounds > iterations + 1:  # pragma: no cover - each round makes at least one step per query
+                raise RuntimeError("projection did not finish")
+        return Projection(out, undefined, done, researched)
 
     def grid(self, x: ArrayLike, y: ArrayLike) -> tuple[FloatArray, BoolArray]:
         """Evaluate f on the regular 2D grid ``x`` × ``y`` (2D samples only).

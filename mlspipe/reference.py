@@ -21,7 +21,7 @@ from ._optional import require
 from ._typing import ArrayLike, FloatArray
 from ._validate import as_points, unit_normals
 
-__all__ = ["ReferenceError", "meshlab_mls_projection"]
+__all__ = ["ReferenceError", "meshlab_mls_projection", "meshlab_smoothing", "SMOOTHING_FILTERS"]
 
 
 class ReferenceError(RuntimeError):
@@ -92,4 +92,64 @@ def meshlab_mls_projection(points: ArrayLike, normals: ArrayLike, queries: Array
                              f"(fewer than {min_moved}): its result is not a reference")
     if not np.isfinite(out).all():
         raise ReferenceError(f"MeshLab {method} produced non-finite positions")
+    return out
+
+
+#: PyMeshLab 2025.7 smoothing filters by short name, with the defaults used here
+#: (MeshLab's own defaults unless noted).
+SMOOTHING_FILTERS = {
+    "taubin": ("apply_coord_taubin_smoothing", dict(lambda_=0.5, mu=-0.53, stepsmoothnum=10)),
+    "laplacian": ("apply_coord_laplacian_smoothing", dict(stepsmoothnum=3, boundary=True, cotangentweight=False)),
+    "two_step": ("apply_coord_two_steps_smoothing", dict(stepsmoothnum=3, normalthr=60.0, stepnormalnum=20,
+                                                          stepfitnum=20)),
+}
+
+
+def meshlab_smoothing(vertices: ArrayLike, faces: ArrayLike, filter: str = "taubin", *, min_moved: int = 1,
+                      **params) -> FloatArray:
+    """Smooth a triangle mesh with one of PyMeshLab's coordinate-smoothing filters.
+
+    Parameters
+    ----------
+    vertices : (n, 3) array_like
+    faces : (m, 3) array_like
+        Triangles (m >= 1); vertex order is kept.
+    filter : {'taubin', 'laplacian', 'two_step'}
+        ``apply_coord_taubin_smoothing`` (λ 0.5, μ −0.53, 10 steps),
+        ``apply_coord_laplacian_smoothing`` (3 steps, uniform weights here,
+        boundary smoothed) or ``apply_coord_two_steps_smoothing`` (3 steps,
+        normal threshold 60°, 20 normal and 20 fitting steps).
+    **params
+        Overrides of the filter's parameters, by PyMeshLab's names (``stepsmoothnum``, ...).
+    min_moved : int
+        Raise :class:`ReferenceError` if fewer vertices than this moved.
+
+    Returns
+    -------
+    (n, 3) float64 ndarray
+        Smoothed vertex positions.
+    """
+    ml = require("pymeshlab", "the MeshLab reference")
+    v = as_points(vertices, "vertices", dims=(3,))
+    f = np.asarray(faces, np.int64).reshape(-1, 3)
+    if f.size == 0:
+        raise ValueError("smoothing filters need faces")
+    if f.min() < 0 or f.max() >= len(v):
+        raise ValueError(f"faces must index vertices 0..{len(v) - 1}")
+    if filter not in SMOOTHING_FILTERS:
+        raise ValueError(f"filter must be one of {', '.join(SMOOTHING_FILTERS)}, got {filter!r}")
+    name, defaults = SMOOTHING_FILTERS[filter]
+    args = {**defaults, **params}
+    ms = ml.MeshSet()
+    ms.add_mesh(ml.Mesh(vertex_matrix=v, face_matrix=f.astype(np.int32)), "input")
+    getattr(ms, name)(**args)
+    out = np.array(ms.current_mesh().vertex_matrix(), dtype=np.float64)
+    if out.shape != v.shape:
+        raise ReferenceError(f"MeshLab {name} returned {out.shape[0]} vertices for {v.shape[0]}")
+    moved = int(np.count_nonzero(np.any(out != v, axis=1)))
+    if moved < min_moved:
+        raise ReferenceError(f"MeshLab {name} moved {moved} of {v.shape[0]} vertices "
+                             f"(fewer than {min_moved}): its result is not a reference")
+    if not np.isfinite(out).all():
+        raise ReferenceError(f"MeshLab {name} produced non-finite positions")
     return out

@@ -12,7 +12,8 @@ import numpy as np
 from ._typing import FloatArray, PathType
 from .io import atomic_path
 
-__all__ = ["plot_field", "plot_fields", "FIELD_CMAP"]
+__all__ = ["plot_field", "plot_fields", "FIELD_CMAP", "render_mesh_images", "render_mesh_panels", "plot_compare",
+           "ERROR_CMAP"]
 
 #: Diverging colormap, centred on 0 by symmetric limits.
 FIELD_CMAP = "RdBu_r"
@@ -111,6 +112,175 @@ def plot_fields(path: PathType, fields: Sequence[dict], points: FloatArray | Non
         fig.colorbar(im, ax=ax, shrink=0.8)
     if suptitle:
         fig.suptitle(suptitle)
+    with atomic_path(path) as tmp:
+        fig.savefig(tmp, dpi=dpi)
+    plt.close(fig)
+
+
+# --- Open3D offscreen mesh renders ----------------------------------------------------------
+
+#: Colormap of error / displacement panels (sequential, light = small).
+ERROR_CMAP = "viridis"
+_MESH_GREY = (0.72, 0.74, 0.78)
+
+
+def _renderer(size: int):
+    """An Open3D offscreen renderer (headless; Mesa's llvmpipe Vulkan here).
+
+    Post-processing is switched off: with it, the first frame on llvmpipe took
+    minutes (shader compilation) and colours were tone-mapped; without it the
+    first frame takes well under a second.
+    """
+    from ._optional import require
+
+    o3d = require("open3d", "mesh renders")
+    from open3d.visualization import rendering
+
+    import os
+
+    # Filament and Mesa print start-up banners on fds 1 and 2: keep them out of the logs
+    saved = [os.dup(1), os.dup(2)]
+    try:
+        with open(os.devnull, "w") as devnull:
+            os.dup2(devnull.fileno(), 1)
+            os.dup2(devnull.fileno(), 2)
+            r = rendering.OffscreenRenderer(int(size), int(size))
+    finally:
+        os.dup2(saved[0], 1)
+        os.dup2(saved[1], 2)
+        os.close(saved[0])
+        os.close(saved[1])
+    r.scene.view.set_post_processing(False)
+    r.scene.set_background([1.0, 1.0, 1.0, 1.0])
+    return o3d, rendering, r
+
+
+def _camera(vertices_list, view: np.ndarray, fov: float):
+    lo = np.min([v.min(axis=0) for v in vertices_list], axis=0)
+    hi = np.max([v.max(axis=0) for v in vertices_list], axis=0)
+    centre = (lo + hi) / 2
+    radius = 0.5 * float(np.linalg.norm(hi - lo))
+    d = np.asarray(view, np.float64) / np.linalg.norm(view)
+    dist = radius / np.sin(np.radians(fov / 2)) * 1.02
+    up = np.array([0.0, 1.0, 0.0]) if abs(d[1]) < 0.9 else np.array([0.0, 0.0, 1.0])
+    return centre, centre + dist * d, up
+
+
+def render_mesh_images(meshes, *, colors=None, size: int = 480, view=(0.0, 0.0, 1.0), fov: float = 30.0
+                       ) -> list[np.ndarray]:
+    """Render meshes with one renderer and one camera (framing all of them).
+
+    Parameters
+    ----------
+    meshes : list of (V, F)
+    colors : list of (n, 3) float arrays in [0, 1] or None, optional
+        Per-vertex colours (flat grey where None).
+    size : int
+        Image side in pixels.
+    view : 3 floats
+        Direction from the centre to the camera.
+
+    Returns
+    -------
+    list of (size, size, 3) uint8 arrays
+    """
+    o3d, rendering, r = _renderer(size)
+    centre, eye, up = _camera([np.asarray(v) for v, _ in meshes], np.asarray(view, float), fov)
+    mat = rendering.MaterialRecord()
+    mat.shader = "defaultLit"
+    colors = colors or [None] * len(meshes)
+    names = []
+    for k, ((v, f), c) in enumerate(zip(meshes, colors)):
+        m = o3d.geometry.TriangleMesh(o3d.utility.Vector3dVector(np.asarray(v, np.float64)),
+                                      o3d.utility.Vector3iVector(np.asarray(f, np.int32)))
+        m.compute_vertex_normals()
+        col = np.tile(_MESH_GREY, (len(v), 1)) if c is None else np.clip(np.asarray(c, np.float64), 0, 1)
+        m.vertex_colors = o3d.utility.Vector3dVector(col)
+        names.append(f"mesh{k}")
+        r.scene.add_geometry(names[-1], m, mat)
+    # after adding the geometry: Open3D sets the clip planes from the scene's bounds
+    r.setup_camera(fov, centre.astype(np.float32), eye.astype(np.float32), up.astype(np.float32))
+    # one scene, one geometry shown at a time (clearing and re-adding geometry between
+    # frames hangs Open3D 0.20's offscreen renderer on llvmpipe)
+    images = []
+    for name in names:
+        for other in names:
+            r.scene.show_geometry(other, other == name)
+        images.append(np.asarray(r.render_to_image()).copy())
+    return images
+
+
+def render_mesh_panels(path: PathType, meshes, *, titles: Sequence[str] | None = None, scalar=None,
+                       scalar_label: str = "distance", vmax: float | None = None, size: int = 480,
+                       view=(0.0, 0.0, 1.0), title: str | None = None, dpi: int = 110) -> None:
+    """Panels of meshes rendered with the same camera, and optionally the last mesh
+    coloured by ``scalar`` (per vertex) with a colour bar.
+
+    Parameters
+    ----------
+    path : output image
+    meshes : list of (V, F)
+    titles : panel titles (one per mesh, plus one for the scalar panel)
+    scalar : (n,) array for the last mesh, optional
+        E.g. displacement from the input, or error against the clean mesh.
+    vmax : colour scale maximum (default: the 99th percentile of ``scalar``)
+    """
+    plt = _pyplot()
+    items = list(meshes)
+    colors = [None] * len(items)
+    if scalar is not None:
+        s = np.nan_to_num(np.asarray(scalar, np.float64), nan=0.0, posinf=0.0)
+        top = float(np.percentile(s, 99)) if vmax is None else float(vmax)
+        top = top if top > 0 else 1.0
+        cmap = plt.get_cmap(ERROR_CMAP)
+        items.append(items[-1])
+        colors.append(cmap(np.clip(s / top, 0, 1))[:, :3])
+    images = render_mesh_images(items, colors=colors, size=size, view=view)
+    k = len(images)
+    fig, axes = plt.subplots(1, k, figsize=(3.6 * k + (0.6 if scalar is not None else 0), 3.9),
+                             constrained_layout=True, squeeze=False)
+    for j, (ax, img) in enumerate(zip(axes[0], images)):
+        ax.imshow(img)
+        ax.set_axis_off()
+        if titles and j < len(titles):
+            ax.set_title(titles[j], fontsize=10)
+    if scalar is not None:
+        import matplotlib as mpl
+
+        sm = mpl.cm.ScalarMappable(norm=mpl.colors.Normalize(0, top), cmap=cmap)
+        fig.colorbar(sm, ax=axes[0, -1], shrink=0.8, label=scalar_label)
+    if title:
+        fig.suptitle(title)
+    with atomic_path(path) as tmp:
+        fig.savefig(tmp, dpi=dpi)
+    plt.close(fig)
+
+
+def plot_compare(path: PathType, rows: Sequence[dict], *, title: str | None = None, dpi: int = 120) -> None:
+    """Bar chart of a comparison table: surface RMS and Hausdorff (relative to the
+    diagonal, log scale) and the mean face-normal error, one bar per method."""
+    plt = _pyplot()
+    labels = [r["method"] for r in rows]
+    metrics = [("out_to_ref_rms", "output → reference RMS"), ("hausdorff", "Hausdorff (both ways)"),
+               ("normal_mean_deg", "mean normal error (°)")]
+    fig, axes = plt.subplots(1, 3, figsize=(13, 0.42 * len(rows) + 1.8), constrained_layout=True, sharey=True)
+    y = np.arange(len(rows))
+    for ax, (key, name) in zip(axes, metrics):
+        vals = np.array([np.nan if r.get(key) is None else r[key] for r in rows], float)
+        colors = ["#d95f02" if not lab.startswith(("meshlab", "input")) else
+                  ("#999999" if lab.startswith("input") else "#1b9e77") for lab in labels]
+        ax.barh(y, np.nan_to_num(vals), color=colors)
+        for yi, v in zip(y, vals):
+            if np.isfinite(v):
+                ax.text(v, yi, f" {v:.3g}", va="center", fontsize=7)
+        ax.set_title(name, fontsize=10)
+        if key != "normal_mean_deg":
+            ax.set_xscale("log")
+        ax.grid(axis="x", alpha=0.3)
+    axes[0].set_yticks(y, labels, fontsize=8)
+    axes[0].invert_yaxis()
+    if title:
+        fig.suptitle(title)
     with atomic_path(path) as tmp:
         fig.savefig(tmp, dpi=dpi)
     plt.close(fig)

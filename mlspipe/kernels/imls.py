@@ -28,7 +28,7 @@ import numpy as np
 
 from .._typing import BoolArray, FloatArray, IntArray
 
-__all__ = ["imls_csr", "imls_grid"]
+__all__ = ["imls_csr", "imls_grid", "imls_project_cells"]
 
 
 @numba.njit(parallel=True, cache=True)
@@ -188,3 +188,216 @@ def imls_grid(x: FloatArray, y: FloatArray, points: FloatArray, normals: FloatAr
     f = np.zeros_like(num)
     np.divide(num, den, out=f, where=defined)
     return f, defined
+
+
+# --- projection onto the zero set: v <- v - f(v) grad f(v) ------------------------------
+
+#: Largest r/sigma for which :func:`_expneg` is accurate to 1e-12 (relative).
+EXPNEG_MAX_CUTOFF = 4.0
+
+
+@numba.njit(inline="always", fastmath=True, cache=True)
+def _expneg(y):
+    """exp(-y) for 0 <= y <= 16, relative error below 1e-12, branch-free and vectorisable.
+
+    exp(-y) = exp(-y/32)^32: a degree-12 Taylor polynomial at z = y/32 <= 0.5
+    (remainder < 2e-14), then five squarings. numba has no vectorised exp here
+    (no SVML), and this is 6-7x faster than ``math.exp`` in the projection loop.
+    """
+    z = min(y, 16.0) * 0.03125
+    p = 1.0 - z * (1.0 - z * (1.0 / 2 - z * (1.0 / 6 - z * (1.0 / 24 - z * (1.0 / 120 - z * (
+        1.0 / 720 - z * (1.0 / 5040 - z * (1.0 / 40320 - z * (1.0 / 362880 - z * (
+            1.0 / 3628800 - z * (1.0 / 39916800 - z * (1.0 / 479001600))))))))))))
+    p = p * p
+    p = p * p
+    p = p * p
+    p = p * p
+    return p * p
+
+
+@numba.njit(parallel=True, cache=True, fastmath=True)
+def _imls_project_cells_kernel(queries, points, normals, order, cell_ptr, cand_ptr, cand_idx,
+                               inv_s2, r2max, margin, iters, out, done, status):
+    """Project the queries of each cell, all steps at once, on the cell's candidates (3D).
+
+    ``status``: 0 finished, 1 undefined at some step (kept where it was then),
+    2 moved farther than ``margin`` from its start with steps left (needs a new search).
+    The loops are branch-free so that LLVM vectorises them (fastmath allows the
+    reordered sums; all values are finite).
+    """
+    ncell = cell_ptr.size - 1
+    reach = math.sqrt(r2max) + margin
+    reach2 = reach * reach
+    margin2 = margin * margin
+    c2 = 2.0 * inv_s2
+    for c in numba.prange(ncell):
+        c0 = cand_ptr[c]
+        nc = cand_ptr[c + 1] - c0
+        # the cell's candidates, contiguous; then, per query, those within reach of it
+        cpx = np.empty(nc)
+        cpy = np.empty(nc)
+        cpz = np.empty(nc)
+        cnx = np.empty(nc)
+        cny = np.empty(nc)
+        cnz = np.empty(nc)
+        for j in range(nc):
+            i = cand_idx[c0 + j]
+            cpx[j] = points[i, 0]
+            cpy[j] = points[i, 1]
+            cpz[j] = points[i, 2]
+            cnx[j] = normals[i, 0]
+            cny[j] = normals[i, 1]
+            cnz[j] = normals[i, 2]
+        lpx = np.empty(nc)
+        lpy = np.empty(nc)
+        lpz = np.empty(nc)
+        lnx = np.empty(nc)
+        lny = np.empty(nc)
+        lnz = np.empty(nc)
+        for k in range(cell_ptr[c], cell_ptr[c + 1]):
+            q = order[k]
+            x0 = queries[q, 0]
+            y0 = queries[q, 1]
+            z0 = queries[q, 2]
+            m = 0
+            for j in range(nc):  # branch-free compaction (a branch here mispredicts half the time)
+                tx = x0 - cpx[j]
+                ty = y0 - cpy[j]
+                tz = z0 - cpz[j]
+                lpx[m] = cpx[j]
+                lpy[m] = cpy[j]
+                lpz[m] = cpz[j]
+                lnx[m] = cnx[j]
+                lny[m] = cny[j]
+                lnz[m] = cnz[j]
+                m += np.int64(tx * tx + ty * ty + tz * tz < reach2)
+            x = x0
+            y = y0
+            z = z0
+            st_q = 0
+            it = 0
+            while it < iters[q]:
+                # the local list holds every sample within reach of x only while |x - x0| <= margin
+                if (x - x0) ** 2 + (y - y0) ** 2 + (z - z0) ** 2 > margin2:
+                    st_q = 2
+                    break
+                s0 = 0.0
+                sg = 0.0
+                snx = 0.0
+                sny = 0.0
+                snz = 0.0
+                stx = 0.0
+                sty = 0.0
+                stz = 0.0
+                sgx = 0.0
+                sgy = 0.0
+                sgz = 0.0
+                for j in range(m):
+                    tx = x - lpx[j]
+                    ty = y - lpy[j]
+                    tz = z - lpz[j]
+                    r2 = tx * tx + ty * ty + tz * tz
+                    w = _expneg(r2 * inv_s2)
+                    w = w if r2 < r2max else 0.0
+                    g = lnx[j] * tx + lny[j] * ty + lnz[j] * tz
+                    wg = w * g
+                    s0 += w
+                    sg += wg
+                    snx += w * lnx[j]
+                    sny += w * lny[j]
+                    snz += w * lnz[j]
+                    stx += w * tx
+                    sty += w * ty
+                    stz += w * tz
+                    sgx += wg * tx
+                    sgy += wg * ty
+                    sgz += wg * tz
+                if not s0 > 0.0:
+                    st_q = 1
+                    break
+                f = sg / s0
+                gx = (snx - c2 * (sgx - f * stx)) / s0
+                gy = (sny - c2 * (sgy - f * sty)) / s0
+                gz = (snz - c2 * (sgz - f * stz)) / s0
+                x -= f * gx
+                y -= f * gy
+                z -= f * gz
+                it += 1
+            out[q, 0] = x
+            out[q, 1] = y
+            out[q, 2] = z
+            done[q] = it
+            status[q] = st_q
+
+
+def _pad_z(a):
+    a = np.asarray(a, np.float64)
+    return np.ascontiguousarray(np.c_[a, np.zeros(a.shape[0])])
+
+
+def imls_project_cells(queries: FloatArray, points: FloatArray, normals: FloatArray, order: IntArray,
+                       cell_ptr: IntArray, cand_ptr: IntArray, cand_idx: IntArray, *, sigma: float,
+                       cutoff: float, margin: float, iterations, out: FloatArray | None = None
+                       ) -> tuple[FloatArray, IntArray, np.ndarray]:
+    r"""Project queries onto the IMLS zero set, several steps per query in one call.
+
+    Each step is :math:`x \leftarrow x - f(x)\,\nabla f(x)` with f, grad f of
+    :func:`imls_csr` (same cut-off test, computed in one fused pass per step:
+    :math:`\sum\phi`, :math:`\sum\phi g`, :math:`\sum\phi n`,
+    :math:`\sum\phi t` and :math:`\sum\phi t g` with :math:`t = x - p_i`).
+
+    Queries are grouped in cells that share one candidate list: the queries of
+    cell ``c`` are ``order[cell_ptr[c]:cell_ptr[c + 1]]`` and its candidates are
+    ``cand_idx[cand_ptr[c]:cand_ptr[c + 1]]``, which must contain every sample
+    within ``cutoff * sigma + margin`` of each of its queries' starting points.
+    A query that moves farther than ``margin`` from its start while steps remain
+    stops there with status 2 (the caller searches again from there).
+
+    Parameters
+    ----------
+    queries : (m, d) float64 ndarray
+        Starting points.
+    points, normals : (n, d) float64 ndarray
+        Samples and unit normals defining f.
+    order, cell_ptr, cand_ptr, cand_idx : int64 ndarrays
+        The cells, as above. Queries not listed in ``order`` are left untouched.
+    sigma, cutoff : float
+        Kernel width and support in units of sigma.
+    margin : float
+        How far a query may move before its candidate list is no longer valid.
+    iterations : int or (m,) int array
+        Steps per query.
+    out : (m, d) float64 ndarray, optional
+        Output positions (default: a copy of ``queries``).
+
+    Returns
+    -------
+    out : (m, d) float64 ndarray
+        Positions after the steps made.
+    done : (m,) int64 ndarray
+        Steps made per query.
+    status : (m,) int8 ndarray
+        0 all steps made; 1 stopped where f was undefined (no sample within the
+        cut-off: the query stays where it was); 2 moved beyond ``margin``.
+    """
+    q = np.ascontiguousarray(queries, np.float64)
+    m, d = q.shape
+    if d == 2:  # the 3D kernel with z = 0 everywhere is exactly the 2D computation
+        o3, dn, st = imls_project_cells(_pad_z(q), _pad_z(points), _pad_z(normals), order, cell_ptr, cand_ptr,
+                                        cand_idx, sigma=sigma, cutoff=cutoff, margin=margin,
+                                        iterations=iterations, out=None if out is None else _pad_z(out))
+        if out is None:
+            out = o3[:, :2].copy()
+        else:
+            out[:] = o3[:, :2]
+        return out, dn, st
+    iters = np.broadcast_to(np.asarray(iterations, np.int64), (m,)).copy()
+    if out is None:
+        out = q.copy()
+    done = np.zeros(m, np.int64)
+    status = np.zeros(m, np.int8)
+    _imls_project_cells_kernel(q, np.ascontiguousarray(points, np.float64), np.ascontiguousarray(normals, np.float64),
+                               np.ascontiguousarray(order, np.int64), np.ascontiguousarray(cell_ptr, np.int64),
+                               np.ascontiguousarray(cand_ptr, np.int64), np.ascontiguousarray(cand_idx, np.int64),
+                               1.0 / sigma**2, (cutoff * sigma) ** 2, float(margin), iters, out, done, status)
+    return out, done, status

@@ -1,0 +1,504 @@
+"""Mesh smoothing by MLS projection (exercise 1.3 and 1.4), and the meshes it is tested on.
+
+The main entry point is :func:`smooth`: it takes a mesh as numpy arrays, an
+``open3d.geometry.TriangleMesh``, a ``pymeshlab.Mesh`` or a
+:class:`~mlspipe.io.TriMesh`, and returns the same kind with every vertex moved
+``iterations`` times by ``v <- v - f(v) grad f(v)``, f being the MLS function of the
+*original* vertices and normals (``docs/projection.md``). Connectivity is never
+changed.
+
+Defaults (:func:`auto_parameters`), measured on the pymeshlab bunny with Gaussian
+noise of 0.5% of the bounding-box diagonal (``docs/meshes.md``):
+
+* σ = 2.5 mean edge lengths, 8 iterations, when σ is not given;
+* normals: when σ is given, the file's normals if it has them (renormalised),
+  else area-weighted face normals; when σ is not given, ``"refined"`` normals:
+  face normals diffused over the mesh at a scale of 4 mean edge lengths, used
+  for a first projection (σ = 2 edge lengths, 5 iterations), whose result's
+  normals (diffused at 2 edge lengths) then define f for the real projection;
+* bias correction (on with ``"refined"`` normals): the constant-fit IMLS
+  surface of a curved shape lies outside it by about σ²κ/2. The same offset is
+  estimated by projecting the smoothed mesh onto its own MLS surface and
+  subtracted (``x <- 2x - P(x)``).
+
+Method registry: :data:`METHODS` maps a name to a projection function with the
+signature of :func:`project_imls`; RIMLS plugs in as ``"rimls"``.
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+from typing import Any, Callable, NamedTuple
+
+import numpy as np
+
+from ._typing import ArrayLike, FloatArray
+from .io import TriMesh
+
+__all__ = ["MeshArrays", "SmoothResult", "as_arrays", "like", "mean_edge_length", "mesh_scale", "vertex_normals",
+           "diffuse_normals", "auto_parameters", "smooth", "smooth_arrays", "project_imls", "METHODS",
+           "NORMAL_MODES", "add_noise", "make_primitive", "PRIMITIVES", "noisy_primitive"]
+
+log = logging.getLogger(__name__)
+
+#: How f's normals are obtained (see :func:`smooth_arrays`).
+NORMAL_MODES = ("auto", "file", "faces", "smoothed", "refined")
+
+
+class MeshArrays(NamedTuple):
+    """A mesh as arrays: vertices (n, 3) float64, faces (m, 3) int64, normals (n, 3) or None."""
+
+    vertices: FloatArray
+    faces: np.ndarray
+    normals: FloatArray | None
+
+
+class SmoothResult(NamedTuple):
+    """What :func:`smooth_arrays` returns.
+
+    Attributes
+    ----------
+    vertices : (n, 3) float64 ndarray
+        Smoothed positions (same order as the input).
+    normals : (n, 3) float64 ndarray
+        Unit normals of the smoothed mesh (area-weighted from the faces; the
+        normals that defined f where the mesh has no faces).
+    info : dict
+        Parameters used and counts: ``sigma``, ``iterations``, ``normals``,
+        ``mean_edge``, ``undefined`` (vertices that stayed put because no sample
+        was within reach), ``researched``, ``bias_correction``, ``method``.
+    """
+
+    vertices: FloatArray
+    normals: FloatArray
+    info: dict
+
+
+# --- conversions ------------------------------------------------------------------------
+
+def as_arrays(mesh: Any) -> MeshArrays:
+    """Arrays of a mesh given as :class:`~mlspipe.io.TriMesh`, ``(V, F)`` or ``(V, F, N)``,
+    ``open3d.geometry.TriangleMesh`` or ``pymeshlab.Mesh``.
+
+    Normals are returned only where the object carries vertex normals that were set
+    on purpose: a TriMesh's or tuple's ``N``, an Open3D mesh's ``vertex_normals``.
+    A ``pymeshlab.Mesh`` always has (computed) vertex normals, so they are not used.
+    """
+    if isinstance(mesh, TriMesh):
+        v, f, n = mesh
+    elif isinstance(mesh, tuple) and len(mesh) in (2, 3):
+        v, f = mesh[0], mesh[1]
+        n = mesh[2] if len(mesh) == 3 else None
+    elif type(mesh).__module__.startswith("open3d"):
+        v = np.asarray(mesh.vertices)
+        f = np.asarray(mesh.triangles)
+        n = np.asarray(mesh.vertex_normals) if mesh.has_vertex_normals() else None
+    elif type(mesh).__module__.startswith("pymeshlab"):
+        v = mesh.vertex_matrix()
+        f = mesh.face_matrix()
+        n = None
+    else:
+        raise TypeError(f"unsupported mesh type {type(mesh).__name__}: give (V, F), (V, F, N), a TriMesh, "
+                        "an open3d.geometry.TriangleMesh or a pymeshlab.Mesh")
+    v = np.array(v, np.float64)
+    f = np.array(f, np.int64).reshape(-1, 3)
+    if v.ndim != 2 or v.shape[1] != 3 or v.shape[0] == 0:
+        raise ValueError(f"vertices must have shape (n, 3) with n >= 1, got {v.shape}")
+    if not np.isfinite(v).all():
+        raise ValueError("vertices must be finite")
+    if f.size and (f.min() < 0 or f.max() >= len(v)):
+        raise ValueError(f"faces must index vertices 0..{len(v) - 1}")
+    if n is not None:
+        n = np.array(n, np.float64)
+        if n.shape != v.shape:
+            raise ValueError(f"normals must have shape {v.shape}, got {n.shape}")
+    return MeshArrays(v, f, n)
+
+
+def like(mesh: Any, vertices: FloatArray, normals: FloatArray | None = None):
+    """A mesh of the same kind as ``mesh`` with new vertex positions (and normals).
+
+    The input object is never modified.
+    """
+    if isinstance(mesh, TriMesh):
+        return TriMesh(vertices, mesh.faces.copy(), normals)
+    if isinstance(mesh, tuple):
+        out = (vertices, np.array(mesh[1], np.int64).reshape(-1, 3).copy())
+        return out + ((normals,) if len(mesh) == 3 else ())
+    if type(mesh).__module__.startswith("open3d"):
+        import open3d as o3d
+
+        out = o3d.geometry.TriangleMesh(mesh)  # copy (colours, UVs kept)
+        out.vertices = o3d.utility.Vector3dVector(vertices)
+        if normals is not None:
+            out.vertex_normals = o3d.utility.Vector3dVector(normals)
+        return out
+    if type(mesh).__module__.startswith("pymeshlab"):
+        import pymeshlab as ml
+
+        kw = dict(vertex_matrix=vertices, face_matrix=np.asarray(mesh.face_matrix(), np.int32))
+        return ml.Mesh(**kw)
+    raise TypeError(f"unsupported mesh type {type(mesh).__name__}")
+
+
+# --- mesh quantities ----------------------------------------------------------------------
+
+def mean_edge_length(vertices: ArrayLike, faces: ArrayLike) -> float:
+    """Mean length of the mesh's edges (each undirected edge counted once).
+
+    Raises ``ValueError`` for a mesh without faces or with only degenerate edges.
+    """
+    v = np.asarray(vertices, np.float64)
+    f = np.asarray(faces, np.int64).reshape(-1, 3)
+    if f.size == 0:
+        raise ValueError("the mesh has no faces, so no edge length to derive a scale from; give sigma")
+    e = np.sort(np.concatenate([f[:, [0, 1]], f[:, [1, 2]], f[:, [2, 0]]]), axis=1)
+    e = np.unique(e, axis=0)
+    length = float(np.linalg.norm(v[e[:, 0]] - v[e[:, 1]], axis=1).mean())
+    if not length > 0:
+        raise ValueError("all edges have zero length")
+    return length
+
+
+def mesh_scale(vertices: ArrayLike, faces: ArrayLike, *, relax_steps: int = 3) -> float:
+    """Mean edge length, robust to vertex noise: measured after ``relax_steps`` steps of
+    uniform 1-ring averaging of the positions.
+
+    Noise lengthens edges (by about 6 noise variances in the squared length: on the
+    bunny with 0.5%-diagonal noise the raw mean edge is 2.0x the clean one); three
+    averaging steps bring it back within 1-2% of the clean mean edge, and change a
+    clean mesh's by 2%.
+    """
+    v = np.asarray(vertices, np.float64)
+    f = np.asarray(faces, np.int64).reshape(-1, 3)
+    if f.size == 0:
+        return mean_edge_length(v, f)
+    a = _adjacency(len(v), f)
+    deg = np.asarray(a.sum(axis=1)).ravel()
+    x = v
+    for _ in range(int(relax_steps)):
+        x = (a @ x) / deg[:, None]
+    return mean_edge_length(x, f)
+
+
+def vertex_normals(vertices: ArrayLike, faces: ArrayLike) -> tuple[FloatArray, np.ndarray]:
+    """Area-weighted unit vertex normals from the faces.
+
+    Returns
+    -------
+    normals : (n, 3) float64 ndarray
+        Zero rows where a vertex touches no face of non-zero area.
+    valid : (n,) bool ndarray
+        Where the normal is defined.
+    """
+    v = np.asarray(vertices, np.float64)
+    f = np.asarray(faces, np.int64).reshape(-1, 3)
+    fn = np.cross(v[f[:, 1]] - v[f[:, 0]], v[f[:, 2]] - v[f[:, 0]]) if f.size else np.zeros((0, 3))
+    n = np.zeros_like(v)
+    for k in range(3):
+        for a in range(3):
+            n[:, a] += np.bincount(f[:, k], fn[:, a], minlength=len(v)) if f.size else 0.0
+    length = np.linalg.norm(n, axis=1)
+    valid = length > 0
+    n[valid] /= length[valid, None]
+    return n, valid
+
+
+def _adjacency(n: int, faces: np.ndarray):
+    import scipy.sparse as sp
+
+    f = faces
+    rows = np.concatenate([f[:, 0], f[:, 1], f[:, 2], f[:, 1], f[:, 2], f[:, 0]])
+    cols = np.concatenate([f[:, 1], f[:, 2], f[:, 0], f[:, 0], f[:, 1], f[:, 2]])
+    a = sp.csr_matrix((np.ones(rows.size), (rows, cols)), shape=(n, n))
+    a.data[:] = 1.0  # duplicates (an edge shared by two faces) count once
+    return a + sp.identity(n, format="csr")
+
+
+def diffuse_normals(normals: ArrayLike, faces: ArrayLike, *, scale: float, mean_edge: float,
+                    valid: np.ndarray | None = None) -> FloatArray:
+    """Smooth vertex normals over the mesh at a given length scale.
+
+    Repeated averaging over each vertex and its 1-ring (uniform weights) is a
+    discrete diffusion; ``ceil(1.2 (scale / mean_edge)^2)`` steps give about the
+    spread of the Gaussian ``exp(-r^2/scale^2)`` (each step adds a variance of
+    about 0.43 mean edge lengths squared per axis). Cost: linear in the mesh
+    size per step, no neighbour search. Rows not ``valid`` neither contribute
+    nor change.
+    """
+    n = np.array(normals, np.float64)
+    f = np.asarray(faces, np.int64).reshape(-1, 3)
+    if f.size == 0 or scale <= 0:
+        return n
+    steps = int(math.ceil(1.2 * (scale / mean_edge) ** 2))
+    a = _adjacency(len(n), f)
+    ok = np.ones(len(n), bool) if valid is None else np.asarray(valid, bool)
+    out = np.where(ok[:, None], n, 0.0)
+    for _ in range(steps):
+        out = a @ out
+        length = np.linalg.norm(out, axis=1)
+        good = length > 0
+        out[good] /= length[good, None]
+    # rows that are not valid, or that cancelled out, keep what they had
+    keep = ~ok | ~(np.linalg.norm(out, axis=1) > 0)
+    out[keep] = n[keep]
+    return out
+
+
+# --- projection methods -------------------------------------------------------------------
+
+def project_imls(points: FloatArray, normals: FloatArray, queries: FloatArray, *, sigma: float,
+                 iterations: int, cutoff: float = 3.0, progress: bool = False, **_unused):
+    """Project ``queries`` onto the IMLS surface of ``points``/``normals``
+    (:meth:`mlspipe.mls.IMLSSurface.project`). Returns its ``Projection``."""
+    from .mls import IMLSSurface
+
+    return IMLSSurface(points, normals, sigma=sigma, cutoff=cutoff).project(
+        queries, iterations=iterations, progress=progress)
+
+
+#: Projection methods by name: ``fn(points, normals, queries, *, sigma, iterations, **options)``
+#: returning an object with ``points``, ``undefined`` and ``researched`` (a
+#: :class:`mlspipe.mls.Projection`).
+METHODS: dict[str, Callable[..., Any]] = {"imls": project_imls}
+
+
+class AutoParameters(NamedTuple):
+    sigma: float
+    iterations: int
+    normal_scale: float
+    mean_edge: float
+
+
+#: Defaults relative to the mean edge length (see the module docstring).
+SIGMA_EDGES = 2.5
+ITERATIONS = 8
+NORMAL_SCALE_EDGES = 4.0
+FIRST_SIGMA_EDGES = 2.0
+FIRST_ITERATIONS = 5
+REFINE_SCALE_EDGES = 2.0
+
+
+def auto_parameters(vertices: ArrayLike, faces: ArrayLike) -> AutoParameters:
+    """σ, iterations and the normal smoothing scale chosen from the mean edge length."""
+    e = mesh_scale(vertices, faces)
+    return AutoParameters(SIGMA_EDGES * e, ITERATIONS, NORMAL_SCALE_EDGES * e, e)
+
+
+def smooth_arrays(vertices: ArrayLike, faces: ArrayLike, normals: ArrayLike | None = None, *,
+                  sigma: float | None = None, iterations: int | None = None, normal_mode: str = "auto",
+                  normal_scale: float | None = None, bias_correction: bool | None = None,
+                  method: str = "imls", cutoff: float = 3.0, progress: bool = False,
+                  **method_options) -> SmoothResult:
+    """Smooth a mesh given as arrays; see :func:`smooth` for the parameters."""
+    from ._validate import positive
+
+    v = np.array(vertices, np.float64)
+    f = np.asarray(faces, np.int64).reshape(-1, 3)
+    if method not in METHODS:
+        raise ValueError(f"method must be one of {', '.join(METHODS)}, got {method!r}")
+    if normal_mode not in NORMAL_MODES:
+        raise ValueError(f"normal_mode must be one of {', '.join(NORMAL_MODES)}, got {normal_mode!r}")
+    project = METHODS[method]
+    has_file = normals is not None
+    e = mesh_scale(v, f) if f.size else None
+    if sigma is None:
+        if e is None:
+            raise ValueError("a mesh without faces needs an explicit sigma")
+        sigma = SIGMA_EDGES * e
+        iterations = ITERATIONS if iterations is None else iterations
+        mode = "refined" if normal_mode == "auto" else normal_mode
+    else:
+        sigma = positive(sigma, "sigma")
+        iterations = ITERATIONS if iterations is None else iterations
+        mode = ("file" if has_file else "faces") if normal_mode == "auto" else normal_mode
+    iterations = int(iterations)
+    if iterations < 0:
+        raise ValueError(f"iterations must be >= 0, got {iterations}")
+    if bias_correction is None:
+        bias_correction = mode == "refined"
+    if normal_scale is None and e is not None:
+        normal_scale = NORMAL_SCALE_EDGES * e
+    if mode in ("faces", "smoothed", "refined") and not f.size:
+        raise ValueError(f"normals {mode!r} need faces; this mesh has none (give normals or use 'file')")
+
+    # the samples' normals
+    if mode == "file":
+        if not has_file:
+            raise ValueError("normals 'file' asked for, but the mesh has no vertex normals")
+        nrm = np.array(normals, np.float64)
+        length = np.linalg.norm(nrm, axis=1)
+        valid = np.isfinite(length) & (length > 0)
+        nrm[valid] /= length[valid, None]
+    else:
+        nrm, valid = vertex_normals(v, f)
+        if mode in ("smoothed", "refined"):
+            nrm = diffuse_normals(nrm, f, scale=normal_scale, mean_edge=e, valid=valid)
+    samples = np.flatnonzero(valid)
+    if samples.size == 0:
+        raise ValueError("no vertex has a usable normal (all faces degenerate?)")
+    opts = dict(cutoff=cutoff, progress=progress, **method_options)
+    info: dict = dict(method=method, sigma=float(sigma), iterations=iterations, normals=mode,
+                      mean_edge=e, bias_correction=bool(bias_correction), without_normal=int(len(v) - samples.size))
+    if mode == "refined":
+        log.info("normals: face normals diffused at %.4g, then a first projection (sigma %.4g, %d iterations)",
+                 normal_scale, FIRST_SIGMA_EDGES * e, FIRST_ITERATIONS)
+        first = project(v[samples], nrm[samples], v[samples], sigma=FIRST_SIGMA_EDGES * e,
+                        iterations=FIRST_ITERATIONS, **opts)
+        v1 = v.copy()
+        v1[samples] = first.points
+        n1, ok1 = vertex_normals(v1, f)
+        nrm = diffuse_normals(n1, f, scale=REFINE_SCALE_EDGES * e, mean_edge=e, valid=ok1 & valid)
+        nrm[~(ok1 & valid)] = 0.0
+        samples = np.flatnonzero(ok1 & valid)
+    queries = samples  # vertices without a normal are not moved (counted in info)
+    log.info("projecting %d vertices (%s, sigma %.4g, %d iterations, %d samples)", queries.size, method,
+             sigma, iterations, samples.size)
+    res = project(v[samples], nrm[samples], v[queries], sigma=sigma, iterations=iterations, **opts)
+    out = v.copy()
+    out[queries] = res.points
+    info["undefined"] = int(np.count_nonzero(res.undefined))
+    info["researched"] = int(res.researched)
+    if bias_correction and iterations > 0:
+        n2, ok2 = vertex_normals(out, f) if f.size else (nrm, valid)
+        if f.size and e is not None:
+            n2 = diffuse_normals(n2, f, scale=min(REFINE_SCALE_EDGES * e, sigma), mean_edge=e, valid=ok2)
+        keep = np.flatnonzero(ok2 & np.isin(np.arange(len(v)), queries))
+        log.info("bias correction: projecting the result onto its own MLS surface")
+        again = project(out[keep], n2[keep], out[keep], sigma=sigma, iterations=iterations, **opts)
+        fine = ~again.undefined
+        out[keep[fine]] = 2.0 * out[keep[fine]] - again.points[fine]
+    if info["undefined"]:
+        log.info("%d vertices had no sample within %.4g and stayed where they were", info["undefined"],
+                 cutoff * sigma)
+    if info["without_normal"]:
+        log.info("%d vertices have no normal (isolated or on degenerate faces) and were not moved",
+                 info["without_normal"])
+    out_n, ok = vertex_normals(out, f)
+    if not ok.all():
+        out_n[~ok] = nrm[~ok] if np.all(np.linalg.norm(nrm[~ok], axis=1) > 0) else np.array([0.0, 0.0, 1.0])
+    return SmoothResult(out, out_n, info)
+
+
+def smooth(mesh: Any, *, sigma: float | None = None, iterations: int | None = None, normals: str = "auto",
+           normal_scale: float | None = None, bias_correction: bool | None = None, method: str = "imls",
+           cutoff: float = 3.0, return_info: bool = False, **method_options):
+    """Smooth a triangle mesh by MLS projection of its vertices onto the surface of its
+    original vertices and normals.
+
+    Parameters
+    ----------
+    mesh : (V, F) or (V, F, N) tuple, TriMesh, open3d.geometry.TriangleMesh or pymeshlab.Mesh
+        The input; it is not modified.
+    sigma : float, optional
+        Gaussian width in the mesh's units. Default: 2.5 mean edge lengths.
+    iterations : int, optional
+        Projection steps per vertex (default 8).
+    normals : {'auto', 'file', 'faces', 'smoothed', 'refined'}
+        Normals defining f. ``file``: the mesh's own vertex normals, renormalised;
+        ``faces``: area-weighted normals of the faces; ``smoothed``: those diffused
+        over ``normal_scale``; ``refined``: smoothed, then re-estimated from a first
+        projection. ``auto``: ``file`` (or ``faces`` if the mesh carries none) when
+        ``sigma`` is given, ``refined`` when it is not.
+    normal_scale : float, optional
+        Length scale of the normal smoothing (default 4 mean edge lengths).
+    bias_correction : bool, optional
+        Remove the constant-fit MLS offset on curved parts (default: on for
+        ``refined`` normals only).
+    method : str
+        Projection method, a key of :data:`METHODS` (default ``imls``).
+    cutoff : float
+        Kernel support in units of σ (default 3).
+    return_info : bool
+        Also return the ``info`` dict of :class:`SmoothResult`.
+
+    Returns
+    -------
+    The same kind as ``mesh`` (and ``info`` if asked). Vertex order and faces are
+    unchanged.
+    """
+    arr = as_arrays(mesh)
+    res = smooth_arrays(arr.vertices, arr.faces, arr.normals, sigma=sigma, iterations=iterations,
+                        normal_mode=normals, normal_scale=normal_scale, bias_correction=bias_correction,
+                        method=method, cutoff=cutoff, **method_options)
+    out = like(mesh, res.vertices, res.normals)
+    return (out, res.info) if return_info else out
+
+
+# --- noise and generated meshes -------------------------------------------------------------
+
+def add_noise(vertices: ArrayLike, level: float, *, seed: int = 0, relative: bool = True) -> FloatArray:
+    """Vertices plus i.i.d. Gaussian noise on each axis.
+
+    Parameters
+    ----------
+    level : float
+        Standard deviation per axis; a fraction of the bounding-box diagonal if
+        ``relative`` (default), else absolute.
+    seed : int
+        Seed of ``numpy.random.default_rng``.
+    """
+    from .metrics import bbox_diagonal
+
+    v = np.asarray(vertices, np.float64)
+    if not (np.isfinite(level) and level >= 0):
+        raise ValueError(f"noise level must be >= 0, got {level!r}")
+    std = level * bbox_diagonal(v) if relative else level
+    return v + std * np.random.default_rng(seed).standard_normal(v.shape)
+
+
+def _sphere(resolution: int):
+    import open3d as o3d
+
+    return o3d.geometry.TriangleMesh.create_sphere(radius=1.0, resolution=resolution)
+
+
+def _torus(resolution: int):
+    import open3d as o3d
+
+    return o3d.geometry.TriangleMesh.create_torus(torus_radius=1.0, tube_radius=0.4,
+                                                  radial_resolution=2 * resolution, tubular_resolution=resolution)
+
+
+def _box(resolution: int):
+    import open3d as o3d
+
+    m = o3d.geometry.TriangleMesh.create_box(2.0, 2.0, 2.0).translate((-1.0, -1.0, -1.0))
+    steps = max(1, int(round(math.log2(max(resolution, 2) / 2))))
+    return m.subdivide_midpoint(number_of_iterations=steps)
+
+
+#: Generated shapes (Open3D): ``name -> fn(resolution) -> TriangleMesh``.
+PRIMITIVES = {"sphere": _sphere, "torus": _torus, "box": _box}
+
+
+def make_primitive(name: str, *, resolution: int = 40) -> MeshArrays:
+    """A clean generated mesh with exact unit normals where known (sphere: radius 1 at the origin).
+
+    Vertices shared by several faces are merged, so the mesh is watertight.
+    """
+    if name not in PRIMITIVES:
+        raise ValueError(f"primitive must be one of {', '.join(PRIMITIVES)}, got {name!r}")
+    if int(resolution) < 4:
+        raise ValueError(f"resolution must be >= 4, got {resolution}")
+    m = PRIMITIVES[name](int(resolution))
+    m.remove_duplicated_vertices()
+    v = np.asarray(m.vertices, np.float64).copy()
+    f = np.asarray(m.triangles, np.int64).copy()
+    if name == "sphere":
+        n = v / np.linalg.norm(v, axis=1, keepdims=True)
+    else:
+        n, _ = vertex_normals(v, f)
+    return MeshArrays(v, f, n)
+
+
+def noisy_primitive(name: str, *, resolution: int = 40, noise: float = 0.005, seed: int = 0
+                    ) -> tuple[MeshArrays, MeshArrays]:
+    """A generated mesh with seeded Gaussian vertex noise (fraction of the diagonal).
+
+    Returns ``(noisy, clean)``; the noisy mesh carries no normals.
+    """
+    clean = make_primitive(name, resolution=resolution)
+    noisy = MeshArrays(add_noise(clean.vertices, noise, seed=seed), clean.faces.copy(), None)
+    return noisy, clean
