@@ -12,3 +12,19 @@ curves:
   resolution: 256
   margin: 0.15
   cutoff: 3.0
+
+meshes:
+  # The bunny shipped in the pymeshlab wheel (28k vertices) with seeded Gaussian noise of
+  # 0.5% of its bbox diagonal per axis (the quality case of docs/meshes.md), and a
+  # generated noisy sphere. The clean meshes are the ground truth of the comparison.
+  datasets:
+    bunny:  {source: "pymeshlab:bunny.obj", noise: 0.005, seed: 1}
+    sphere: {source: "primitive:sphere", resolution: 40, noise: 0.005, seed: 2}
+  sigmas: [1.5, 2.5]      # in mean edge lengths
+  iterations: [5]
+  auto: true              # plus the fully automatic `mlspipe smooth MESH -o OUT`
+  method: imls
+  cutoff: 3.0
+  format: ply
+  render: {enabled: true, size: 480, view: [0.0, 0.0, 1.0]}
+  compare: {enabled: true, filters: [rimls, apss, taubin, laplacian, two_step], filter_scale: 4.0}

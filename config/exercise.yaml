@@ -15,3 +15,19 @@ curves:
   resolution: 400
   margin: 0.1
   cutoff: 3.0
+
+meshes:
+  # The exercise's meshes with their own NOFF normals (bunny: not unit length, renormalised;
+  # cat: unit, with a boundary). A given sigma means the file's normals define f, as in
+  # the exercise. The smoothed meshes are written as .off.
+  datasets:
+    bunny: {source: "{shared_data}/meshes/exercise/bunny.off"}
+    cat:   {source: "{shared_data}/meshes/exercise/cat.off"}
+  sigmas: [1.0, 2.0]      # in mean edge lengths
+  iterations: [3]
+  auto: false
+  method: imls
+  cutoff: 3.0
+  format: off
+  render: {enabled: true, size: 480, view: [0.0, 0.0, 1.0]}
+  compare: {enabled: true, filters: [rimls, apss, taubin, laplacian, two_step], filter_scale: 4.0}

@@ -86,3 +86,90 @@ def curve_targets():
         )
         targets.append(f"{RESULTS}/curves/{name}/figures/sweep.png")
     return targets
+
+
+# --- meshes -------------------------------------------------------------------------
+
+
+wildcard_constraints:
+    mesh=r"[A-Za-z0-9_.-]+",
+    msigma=r"auto|[0-9.]+",
+    miters=r"auto|[0-9]+",
+
+
+def mesh_datasets():
+    return config["meshes"]["datasets"]
+
+
+def mesh_ext():
+    return config["meshes"]["format"]
+
+
+def mesh_source(wildcards):
+    """get-mesh's SOURCE argument: pymeshlab:NAME, primitive:NAME or a path."""
+    src = mesh_datasets()[wildcards.mesh]["source"]
+    return data_path(src) if not src.startswith(("pymeshlab:", "primitive:")) else src
+
+
+def mesh_source_input(wildcards):
+    """The source as a Snakemake input (files only; samples and primitives have none)."""
+    src = mesh_source(wildcards)
+    return [] if src.startswith(("pymeshlab:", "primitive:")) else [src]
+
+
+def mesh_noise(wildcards):
+    return mesh_datasets()[wildcards.mesh].get("noise", 0.0)
+
+
+def mesh_runs(mesh):
+    """(sigma, iterations) pairs of the sweep, as they appear in file names."""
+    spec = mesh_datasets()[mesh]
+    cfg = config["meshes"]
+    runs = [("auto", "auto")] if spec.get("auto", cfg["auto"]) else []
+    for s in spec.get("sigmas", cfg["sigmas"]):
+        for k in spec.get("iterations", cfg["iterations"]):
+            runs.append((fmt(s), str(int(k))))
+    return runs
+
+
+def smooth_args(wildcards):
+    """--sigma-edges / --iterations of one sweep point ('auto' leaves the choice to mlspipe)."""
+    args = []
+    if wildcards.msigma != "auto":
+        args.append(f"--sigma-edges {wildcards.msigma}")
+    if wildcards.miters != "auto":
+        args.append(f"--iterations {wildcards.miters}")
+    return " ".join(args)
+
+
+def mesh_results(wildcards):
+    return [
+        f"{RESULTS}/meshes/{wildcards.mesh}/smooth/sigma~{s}_iters~{k}.{mesh_ext()}"
+        for s, k in mesh_runs(wildcards.mesh)
+    ]
+
+
+def compare_args(wildcards, input):
+    labels = [
+        f"imls sigma {s}{'' if s == 'auto' else ' edges'}, {k} iterations"
+        for s, k in mesh_runs(wildcards.mesh)
+    ]
+    parts = [f"--result '{lab}={path}'" for lab, path in zip(labels, input.results)]
+    if float(mesh_noise(wildcards)) > 0:
+        parts.append(f"--clean {input.clean}")
+    return " ".join(parts)
+
+
+def mesh_targets():
+    targets = []
+    for name in mesh_datasets():
+        for s, k in mesh_runs(name):
+            targets.append(f"{RESULTS}/meshes/{name}/smooth/sigma~{s}_iters~{k}.{mesh_ext()}")
+            if config["meshes"]["render"]["enabled"]:
+                targets.append(f"{RESULTS}/meshes/{name}/figures/smooth_sigma~{s}_iters~{k}.png")
+        if config["meshes"]["compare"]["enabled"]:
+            targets += [
+                f"{RESULTS}/meshes/{name}/tables/compare.csv",
+                f"{RESULTS}/meshes/{name}/figures/compare.png",
+            ]
+    return targets

@@ -49,6 +49,86 @@ properties:
         exclusiveMinimum: 0
         default: 3.0
         description: Support of the truncated Gaussian, in units of σ.
+  meshes:
+    type: object
+    default: {}
+    additionalProperties: false
+    description: "The meshes stage (exercise 1.3 and 1.4): smoothing by IMLS projection, renders, checks against PyMeshLab."
+    properties:
+      datasets:
+        type: object
+        description: >
+          Named meshes. 'source' is 'pymeshlab:NAME' (a mesh shipped in the pymeshlab
+          wheel), 'primitive:NAME' (generated: sphere, torus, box) or a file path
+          (.off, .ply, .obj; '{shared_data}' expands). Optional seeded Gaussian noise
+          makes the source the clean ground truth; each dataset may override the
+          sweep lists.
+        default:
+          bunny: {source: "pymeshlab:bunny.obj", noise: 0.005, seed: 1}
+        additionalProperties: {$ref: "#/$defs/mesh_dataset"}
+        minProperties: 1
+      sigmas:
+        type: array
+        description: Gaussian widths σ of the sweep, in mean edge lengths of the input mesh.
+        items: {type: number, exclusiveMinimum: 0}
+        default: [1.5, 2.5]
+      iterations:
+        type: array
+        description: Projection iterations of the sweep (each combined with every σ).
+        items: {type: integer, minimum: 0}
+        default: [5]
+      auto:
+        type: boolean
+        default: true
+        description: Also run `mlspipe smooth` with automatic σ, iterations and normals (files sigma~auto_iters~auto).
+      method:
+        type: string
+        enum: [imls]
+        default: imls
+        description: MLS definition used by `mlspipe smooth --method`.
+      cutoff:
+        type: number
+        exclusiveMinimum: 0
+        maximum: 4
+        default: 3.0
+        description: Support of the truncated Gaussian, in units of σ.
+      format:
+        type: string
+        enum: [ply, off, obj]
+        default: ply
+        description: File format of the meshes written by the stage.
+      render:
+        type: object
+        default: {}
+        additionalProperties: false
+        description: Open3D offscreen renders (input, result and error map, one camera).
+        properties:
+          enabled: {type: boolean, default: true, description: Render every sweep point.}
+          size: {type: integer, minimum: 64, default: 480, description: Pixels per panel side.}
+          view:
+            type: array
+            items: {type: number}
+            minItems: 3
+            maxItems: 3
+            default: [0.0, 0.0, 1.0]
+            description: Direction from the mesh's centre to the camera.
+      compare:
+        type: object
+        default: {}
+        additionalProperties: false
+        description: Reference checks (`mlspipe compare`) with a CSV/JSON table and a bar chart per mesh.
+        properties:
+          enabled: {type: boolean, default: true, description: Run the comparison for every mesh.}
+          filters:
+            type: array
+            items: {type: string, enum: [rimls, apss, taubin, laplacian, two_step]}
+            default: [rimls, apss, taubin, laplacian, two_step]
+            description: PyMeshLab filters to run beside ours.
+          filter_scale:
+            type: number
+            exclusiveMinimum: 0
+            default: 4.0
+            description: FilterScale of PyMeshLab's RIMLS and APSS.
 $defs:
   curve_dataset:
     type: object
@@ -74,3 +154,27 @@ $defs:
         items: {type: number, exclusiveMinimum: 0}
         minItems: 1
         description: σ values for this dataset (default curves.sigmas).
+  mesh_dataset:
+    type: object
+    additionalProperties: false
+    required: [source]
+    properties:
+      source:
+        type: string
+        description: "pymeshlab:NAME, primitive:NAME (sphere, torus, box) or a mesh file ('{shared_data}' expands)."
+      resolution: {type: integer, minimum: 4, default: 40, description: Resolution of a generated primitive.}
+      noise:
+        type: number
+        minimum: 0
+        default: 0.0
+        description: Std of the Gaussian vertex noise per axis, as a fraction of the bbox diagonal (0 = none; the file's normals are then kept).
+      seed: {type: integer, minimum: 0, default: 0, description: Seed of the noise.}
+      sigmas:
+        type: array
+        items: {type: number, exclusiveMinimum: 0}
+        description: σ values in mean edge lengths for this mesh (default meshes.sigmas).
+      iterations:
+        type: array
+        items: {type: integer, minimum: 0}
+        description: Iteration counts for this mesh (default meshes.iterations).
+      auto: {type: boolean, description: Also run the automatic choice (default meshes.auto).}

@@ -1,0 +1,287 @@
+"""IMLS projection and mesh smoothing: geometry checks, the kernel against a brute-force
+loop, isolated vertices, object round trips and the ``mlspipe smooth`` command."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from mlspipe.io import read_mesh, write_mesh
+from mlspipe.meshes import (add_noise, as_arrays, make_primitive, mean_edge_length, mesh_scale, noisy_primitive,
+                            smooth, smooth_arrays, vertex_normals)
+from mlspipe.mls import IMLSSurface
+
+from conftest import run_cli
+
+
+def brute_force_projection(points, normals, x, *, sigma, cutoff, iterations):
+    """The exercise's projection, one query at a time, written out from mls-math.md §1."""
+    x = np.array(x, dtype=np.float64)
+    for _ in range(iterations):
+        t = x - points
+        r2 = np.einsum("ij,ij->i", t, t)
+        near = r2 < (cutoff * sigma) ** 2
+        if not near.any():
+            break
+        w = np.exp(-r2[near] / sigma**2)
+        g = np.einsum("ij,ij->i", normals[near], t[near])
+        f = np.sum(w * g) / np.sum(w)
+        grad_w = -2.0 / sigma**2 * t[near] * w[:, None]
+        grad = (np.sum(w[:, None] * normals[near], axis=0) + np.sum(grad_w * (g - f)[:, None], axis=0)) / np.sum(w)
+        x = x - f * grad
+    return x
+
+
+def unit_sphere_points(rng, n):
+    p = rng.standard_normal((n, 3))
+    return p / np.linalg.norm(p, axis=1, keepdims=True)
+
+
+def test_projection_equals_brute_force_loop(rng):
+    p = unit_sphere_points(rng, 600)
+    n = p + 0.1 * rng.standard_normal(p.shape)  # noisy, non-unit normals: renormalised by IMLSSurface
+    p = p + 0.02 * rng.standard_normal(p.shape)
+    q = p[:80] * rng.uniform(0.9, 1.1, size=(80, 1)) + 0.03 * rng.standard_normal((80, 3))
+    surf = IMLSSurface(p, n, sigma=0.2, cutoff=3.0)
+    nu = surf.normals
+    for iterations in (1, 4):
+        # small margin and cells: many queries are searched again, which must not change anything
+        for margin, cell in ((None, None), (0.01, 0.05)):
+            got = surf.project(q, iterations=iterations, margin=margin, cell=cell)
+            want = np.array([brute_force_projection(p, nu, x, sigma=0.2, cutoff=3.0, iterations=iterations)
+                             for x in q])
+            # the kernel's exp is a polynomial accurate to 1e-12 (relative); sums are reordered
+            np.testing.assert_allclose(got.points, want, rtol=0, atol=1e-11)
+            assert not got.undefined.any()
+            assert (got.iterations == iterations).all()
+    assert surf.project(q, iterations=3, margin=0.005, cell=0.05).researched > 0
+
+
+def test_projection_agrees_with_field_evaluation(rng):
+    p = unit_sphere_points(rng, 400)
+    surf = IMLSSurface(p, p, sigma=0.25)
+    q = 1.07 * unit_sphere_points(rng, 50)
+    res = surf(q)
+    step = q - res.value[:, None] * res.gradient
+    np.testing.assert_allclose(surf.project(q, iterations=1).points, step, atol=1e-12)
+
+
+def test_noisy_sphere_projects_onto_its_radius(rng):
+    # unit sphere, 2,000 samples with exact normals and radial noise of 0.01
+    p = unit_sphere_points(rng, 2000)
+    noisy = p * (1 + 0.01 * rng.standard_normal((len(p), 1)))
+    surf = IMLSSurface(noisy, p, sigma=0.1)
+    start = noisy[:500] * 1.03
+    out = surf.project(start, iterations=8).points
+    r = np.linalg.norm(out, axis=1)
+    # constant-fit IMLS on a sphere sits about sigma^2 / (2R) = 0.005 outside it;
+    # the noise averages out to well below its 0.01 level
+    assert abs(np.median(r) - 1.0) < 0.008
+    assert np.abs(r - 1.0).max() < 0.02
+    assert np.abs(np.linalg.norm(start, axis=1) - 1).min() > 0.02  # they did move
+
+
+def test_plane_is_a_fixed_point(rng):
+    xy = rng.uniform(-1, 1, size=(3000, 2))
+    p = np.c_[xy, np.zeros(len(xy))]
+    n = np.tile([0.0, 0.0, 1.0], (len(p), 1))
+    surf = IMLSSurface(p, n, sigma=0.08)
+    out = surf.project(p, iterations=5)
+    np.testing.assert_allclose(out.points, p, atol=1e-14)
+    # points off the plane go straight onto it in one step
+    q = p[:100] + np.c_[np.zeros((100, 2)), rng.uniform(-0.05, 0.05, 100)]
+    np.testing.assert_allclose(surf.project(q, iterations=1).points, p[:100], atol=1e-14)
+
+
+def test_isolated_vertices_stay_put(rng):
+    p = unit_sphere_points(rng, 500)
+    surf = IMLSSurface(p, p, sigma=0.1)
+    far = np.array([[5.0, 0.0, 0.0], [0.0, -4.0, 2.0]])
+    q = np.vstack([1.05 * p[:10], far])
+    res = surf.project(q, iterations=4)
+    np.testing.assert_array_equal(res.points[-2:], far)
+    assert res.undefined.tolist() == [False] * 10 + [True, True]
+    assert np.isfinite(res.points).all()
+
+
+def test_isolated_mesh_vertex_is_not_moved():
+    sphere = make_primitive("sphere", resolution=16)
+    v = np.vstack([add_noise(sphere.vertices, 0.01, seed=3), [[3.0, 3.0, 3.0]]])  # unreferenced vertex
+    res = smooth_arrays(v, sphere.faces, sigma=0.3, iterations=3)
+    np.testing.assert_array_equal(res.vertices[-1], v[-1])
+    assert res.info["without_normal"] == 1
+    assert np.isfinite(res.vertices).all() and np.isfinite(res.normals).all()
+
+
+def test_projection_2d_and_edge_cases(rng):
+    t = np.linspace(0, 2 * np.pi, 300, endpoint=False)
+    c = np.c_[np.cos(t), np.sin(t)]
+    surf = IMLSSurface(c, c, sigma=0.1)
+    out = surf.project(1.05 * c[:20], iterations=6).points
+    assert out.shape == (20, 2)
+    assert np.abs(np.linalg.norm(out, axis=1) - 1).max() < 0.01
+    assert surf.project(np.zeros((0, 2)), iterations=3).points.shape == (0, 2)
+    np.testing.assert_array_equal(surf.project(c[:3] * 2, iterations=0).points, c[:3] * 2)
+    with pytest.raises(ValueError, match="iterations"):
+        surf.project(c, iterations=-1)
+
+
+def test_mesh_scale_is_robust_to_noise():
+    sphere = make_primitive("sphere", resolution=30)
+    e = mean_edge_length(sphere.vertices, sphere.faces)
+    noisy = add_noise(sphere.vertices, 0.005, seed=1)
+    assert mean_edge_length(noisy, sphere.faces) > 1.3 * e
+    assert abs(mesh_scale(noisy, sphere.faces) / e - 1) < 0.1
+
+
+def test_noisy_sphere_mesh_denoised_by_default():
+    (noisy, clean) = noisy_primitive("sphere", resolution=40, noise=0.005, seed=2)
+    out, info = smooth((noisy.vertices, noisy.faces), return_info=True)
+    r_in = np.abs(np.linalg.norm(noisy.vertices, axis=1) - 1)
+    r_out = np.abs(np.linalg.norm(out[0], axis=1) - 1)
+    assert info["normals"] == "refined" and info["bias_correction"]
+    assert np.sqrt(np.mean(r_out**2)) < 0.35 * np.sqrt(np.mean(r_in**2))
+    np.testing.assert_array_equal(out[1], noisy.faces)
+
+
+def test_given_sigma_uses_exactly_the_file_normals(rng):
+    plane = np.c_[rng.uniform(-1, 1, (400, 2)), np.zeros(400)]
+    from scipy.spatial import Delaunay
+
+    faces = Delaunay(plane[:, :2]).simplices
+    tilted = np.tile([0.0, 0.3, 4.0], (len(plane), 1))  # non-unit, tilted: must be used as given (renormalised)
+    res = smooth_arrays(plane, faces, tilted, sigma=0.2, iterations=1)
+    surf = IMLSSurface(plane, tilted, sigma=0.2)
+    np.testing.assert_allclose(res.vertices, surf.project(plane, iterations=1).points, atol=1e-14)
+    assert res.info["normals"] == "file"
+    # asking for face normals ignores the file's
+    res2 = smooth_arrays(plane, faces, tilted, sigma=0.2, iterations=1, normal_mode="faces")
+    np.testing.assert_allclose(res2.vertices, plane, atol=1e-12)
+
+
+def test_open3d_and_pymeshlab_round_trips():
+    import open3d as o3d
+    import pymeshlab as ml
+
+    noisy, _ = noisy_primitive("sphere", resolution=20, noise=0.005, seed=4)
+    want = smooth_arrays(noisy.vertices, noisy.faces, sigma=0.2, iterations=2).vertices
+
+    m = o3d.geometry.TriangleMesh(o3d.utility.Vector3dVector(noisy.vertices),
+                                  o3d.utility.Vector3iVector(noisy.faces.astype(np.int32)))
+    before = np.asarray(m.vertices).copy()
+    out = smooth(m, sigma=0.2, iterations=2)
+    assert isinstance(out, o3d.geometry.TriangleMesh)
+    np.testing.assert_allclose(np.asarray(out.vertices), want, atol=1e-12)
+    np.testing.assert_array_equal(np.asarray(out.triangles), noisy.faces)
+    np.testing.assert_array_equal(np.asarray(m.vertices), before)  # input untouched
+
+    pm = ml.Mesh(vertex_matrix=noisy.vertices, face_matrix=noisy.faces.astype(np.int32))
+    out = smooth(pm, sigma=0.2, iterations=2)
+    assert isinstance(out, ml.Mesh)
+    np.testing.assert_allclose(out.vertex_matrix(), want, atol=1e-12)
+    np.testing.assert_array_equal(out.face_matrix(), noisy.faces)
+
+    arrays = as_arrays((noisy.vertices, noisy.faces))
+    out = smooth((arrays.vertices, arrays.faces), sigma=0.2, iterations=2)
+    assert isinstance(out, tuple) and len(out) == 2
+    np.testing.assert_allclose(out[0], want, atol=1e-12)
+    with pytest.raises(TypeError, match="unsupported mesh type"):
+        smooth("not a mesh")
+
+
+# --- the command ---------------------------------------------------------------------------
+
+@pytest.fixture
+def small_mesh(tmp_path):
+    noisy, clean = noisy_primitive("sphere", resolution=16, noise=0.004, seed=5)
+    n, _ = vertex_normals(clean.vertices, clean.faces)
+    return noisy.vertices, noisy.faces, 3.7 * n  # non-unit normals, like the exercise's NOFF bunny
+
+
+@pytest.mark.parametrize("ext", [".off", ".ply", ".obj"])
+def test_cli_smooth_round_trip(tmp_path, small_mesh, ext):
+    v, f, n = small_mesh
+    src = tmp_path / f"in{ext}"
+    write_mesh(src, v, f, n)
+    before = src.read_bytes()
+    out = tmp_path / f"out{ext}"
+    proc = run_cli("smooth", src, "-o", out, "--sigma", "0.25", "--iterations", "3")
+    assert src.read_bytes() == before
+    got = read_mesh(out)
+    np.testing.assert_array_equal(got.faces, f)
+    want = IMLSSurface(v, n, sigma=0.25).project(v, iterations=3).points  # the file's normals define f
+    np.testing.assert_allclose(got.vertices, want, atol=1e-12)
+    assert np.isfinite(got.vertices).all()
+    assert "0 vertices undefined" in proc.stderr
+
+
+def test_cli_smooth_format_from_output_extension(tmp_path, small_mesh):
+    v, f, n = small_mesh
+    src = tmp_path / "in.off"
+    write_mesh(src, v, f, n)
+    run_cli("smooth", src, "-o", tmp_path / "out.obj", "--sigma-edges", "2", "--iterations", "2",
+            "--info", tmp_path / "info.json")
+    assert read_mesh(tmp_path / "out.obj").vertices.shape == v.shape
+    import json
+
+    info = json.loads((tmp_path / "info.json").read_text())
+    assert info["normals"] == "file" and info["iterations"] == 2
+
+
+def test_cli_smooth_auto_defaults(tmp_path):
+    noisy, _ = noisy_primitive("sphere", resolution=20, noise=0.005, seed=6)
+    src = tmp_path / "noisy.ply"
+    write_mesh(src, noisy.vertices, noisy.faces)
+    proc = run_cli("smooth", src, "-o", tmp_path / "out.ply")
+    assert "normals refined" in proc.stderr and "2.5 mean edge lengths" in proc.stderr
+    assert "projection: cells" in proc.stderr  # progress per chunk
+
+
+@pytest.mark.parametrize("content, needle", [
+    ("OFF\n3 1 0\n0 0 0\n1 0 0\n", "truncated"),
+    ("OFF\n3 1 0\n0 0 0\n1 0 0\n0 1 0\n3 0 1 7\n", "out of range"),
+    ("NOFF\n3 1 0\n0 0 0 0 0 0\n1 0 0 0 0 1\n0 1 0 0 0 1\n3 0 1 2\n", "zero or non-finite"),
+    ("hello\n", "not an OFF file"),
+])
+def test_cli_smooth_bad_input(tmp_path, content, needle):
+    src = tmp_path / "bad.off"
+    src.write_text(content)
+    out = tmp_path / "out.off"
+    proc = run_cli("smooth", src, "-o", out, "--sigma", "0.1", check=False)
+    assert proc.returncode == 1
+    lines = proc.stderr.strip().splitlines()
+    assert lines[-1].startswith("mlspipe smooth: error: ") and str(src) in lines[-1] and needle in lines[-1]
+    assert not out.exists() and not list(tmp_path.glob(".out*"))
+
+
+def test_cli_smooth_usage_errors(tmp_path, small_mesh):
+    v, f, _ = small_mesh
+    src = tmp_path / "in.ply"
+    write_mesh(src, v, f)
+    for args, needle in (([src, "-o", tmp_path / "o.ply", "--normals", "file", "--sigma", "0.2"], "no vertex normals"),
+                         ([tmp_path / "missing.off", "-o", tmp_path / "o.ply"], "no such file"),
+                         ([src, "-o", tmp_path / "o.stl"], "unknown mesh format"),
+                         ([src, "-o", tmp_path / "o.ply", "--sigma", "-1"], "sigma")):
+        proc = run_cli("smooth", *args, check=False)
+        assert proc.returncode == 1, args
+        assert needle in proc.stderr.strip().splitlines()[-1]
+    assert not list(tmp_path.glob("o.*"))
+
+
+def test_cli_help_lists_defaults():
+    for cmd in ("smooth", "compare", "render", "add-noise", "get-mesh"):
+        proc = run_cli(cmd, "--help")
+        assert "default" in proc.stdout
+
+
+@pytest.mark.shared_data
+def test_cli_smooth_exercise_bunny(tmp_path, shared_data):
+    src = shared_data / "meshes" / "exercise" / "bunny.off"
+    out = tmp_path / "bunny_smoothed.off"
+    run_cli("smooth", src, "-o", out, "--sigma-edges", "2", "--iterations", "3")
+    m_in, m_out = read_mesh(src), read_mesh(out)
+    np.testing.assert_array_equal(m_out.faces, m_in.faces)
+    moved = np.linalg.norm(m_out.vertices - m_in.vertices, axis=1)
+    e = mean_edge_length(m_in.vertices, m_in.faces)
+    assert 0 < np.median(moved) < 0.5 * e  # smoothed, not blown up by the non-unit normals
+    assert out.read_text().startswith("NOFF")
