@@ -19,6 +19,17 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 _PAGE = os.sysconf("SC_PAGE_SIZE")
 
+try:  # glibc: serve every allocation >= 128 KiB by mmap and return it on free, so that
+    # resident memory tracks live memory (by default freed arrays are kept and reused,
+    # and a later call's peak would be invisible).
+    import ctypes
+
+    _libc = ctypes.CDLL("libc.so.6")
+    _libc.mallopt(-3, 128 * 1024)   # M_MMAP_THRESHOLD: fixed, disables the dynamic threshold
+    _trim = _libc.malloc_trim
+except (OSError, AttributeError):  # pragma: no cover - not glibc
+    _trim = None
+
 
 def _rss() -> int:
     with open("/proc/self/statm") as fh:
@@ -33,6 +44,8 @@ class PeakMemory:
 
     def __enter__(self):
         gc.collect()
+        if _trim is not None:
+            _trim(0)
         self.start = _rss()
         self.peak = self.start
         self._stop = threading.Event()

@@ -39,7 +39,7 @@ def grid_axes(points: ArrayLike, *, resolution: int = 256, margin: float = 0.1) 
     lo = lo - margin * span
     hi = hi + margin * span
     step = float(max(hi - lo)) / (int(resolution) - 1)
-    counts = np.maximum(np.round((hi - lo) / step).astype(int) + 1, 2)
+    counts = np.maximum(np.ceil((hi - lo) / step - 1e-9).astype(int) + 1, 2)   # cover the whole box
     centre = (lo + hi) / 2
     axes = [centre[k] + (np.arange(counts[k]) - (counts[k] - 1) / 2) * step for k in range(2)]
     return axes[0], axes[1]

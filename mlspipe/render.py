@@ -88,7 +88,8 @@ def plot_field(path: PathType, field: dict, points: FloatArray | None = None, no
         Defaults to the field's σ.
     """
     plt = _pyplot()
-    fig, ax = plt.subplots(figsize=(6.4, 5.2), constrained_layout=True)
+    aspect = float(np.ptp(field["y"]) / max(np.ptp(field["x"]), 1e-300))
+    fig, ax = plt.subplots(figsize=(6.6, float(np.clip(5.2 * aspect + 1.0, 2.8, 9.0))), constrained_layout=True)
     im = _draw_field(ax, field, points, normals, title=title or _sigma_title(field, "f(x), "))
     fig.colorbar(im, ax=ax, shrink=0.85, label="f(x)")
     ax.legend(loc="upper right", fontsize=7, framealpha=0.8)
@@ -105,7 +106,9 @@ def plot_fields(path: PathType, fields: Sequence[dict], points: FloatArray | Non
         raise ValueError("fields must not be empty")
     plt = _pyplot()
     k = len(fields)
-    fig, axes = plt.subplots(1, k, figsize=(4.2 * k, 3.9), constrained_layout=True, squeeze=False)
+    aspect = float(np.ptp(fields[0]["y"]) / max(np.ptp(fields[0]["x"]), 1e-300))
+    fig, axes = plt.subplots(1, k, figsize=(4.2 * k, float(np.clip(3.4 * aspect + 1.0, 2.4, 7.0))),
+                             constrained_layout=True, squeeze=False)
     for j, (ax, field) in enumerate(zip(axes[0], fields)):
         im = _draw_field(ax, field, points, normals, title=titles[j] if titles else _sigma_title(field))
         fig.colorbar(im, ax=ax, shrink=0.8)

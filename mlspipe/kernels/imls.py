@@ -118,33 +118,44 @@ def imls_csr(queries: FloatArray, points: FloatArray, normals: FloatArray,
 @numba.njit(parallel=True, cache=True)
 def _imls_grid_kernel(x, y, points, normals, inv_s2, r, r2max, bounds, num, den):
     nchunks = bounds.shape[0] - 1
+    nx_nodes = x.size
     for c in numba.prange(nchunks):
+        ex = np.empty(nx_nodes)
+        gx = np.empty(nx_nodes)
         for i in range(bounds[c], bounds[c + 1]):
             px = points[i, 0]
             py = points[i, 1]
             nx = normals[i, 0]
             ny = normals[i, 1]
-            # one node of slack each side; the disk test below decides
+            # one node of slack each side; the exact disk test below decides
             i0 = max(np.searchsorted(x, px - r) - 1, 0)
-            i1 = min(np.searchsorted(x, px + r, side="right") + 1, x.size)
+            i1 = min(np.searchsorted(x, px + r, side="right") + 1, nx_nodes)
             j0 = max(np.searchsorted(y, py - r) - 1, 0)
             j1 = min(np.searchsorted(y, py + r, side="right") + 1, y.size)
-            if i1 <= i0 or j1 <= j0:
-                continue
-            ex = np.empty(i1 - i0)
             for a in range(i0, i1):
                 t = x[a] - px
-                ex[a - i0] = math.exp(-t * t * inv_s2)
+                ex[a] = math.exp(-t * t * inv_s2)
+                gx[a] = nx * t
             for j in range(j0, j1):
                 ty = y[j] - py
-                ey = math.exp(-ty * ty * inv_s2)
-                for a in range(i0, i1):
-                    tx = x[a] - px
-                    # same arithmetic as the CSR kernel: r2 = tx*tx + ty*ty, g = nx*tx + ny*ty
-                    if tx * tx + ty * ty < r2max:
-                        w = ex[a - i0] * ey
-                        den[c, j, a] += w
-                        num[c, j, a] += w * (nx * tx + ny * ty)
+                ty2 = ty * ty
+                if ty2 >= r2max:
+                    continue
+                # nodes of this row inside the disk: a contiguous run; find its ends with
+                # the same test as the CSR kernel (tx*tx + ty*ty < r2max), then no branch
+                half = math.sqrt(r2max - ty2)
+                lo = max(np.searchsorted(x, px - half) - 1, i0)
+                hi = min(np.searchsorted(x, px + half, side="right") + 1, i1)
+                while lo < hi and not ((x[lo] - px) * (x[lo] - px) + ty2 < r2max):
+                    lo += 1
+                while hi > lo and not ((x[hi - 1] - px) * (x[hi - 1] - px) + ty2 < r2max):
+                    hi -= 1
+                ey = math.exp(-ty2 * inv_s2)
+                gy = ny * ty
+                for a in range(lo, hi):
+                    w = ex[a] * ey
+                    den[c, j, a] += w
+                    num[c, j, a] += w * (gx[a] + gy)
 
 
 def imls_grid(x: FloatArray, y: FloatArray, points: FloatArray, normals: FloatArray, *,

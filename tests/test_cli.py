@@ -1,0 +1,109 @@
+"""The mlspipe command: help everywhere, a full round trip, one-line errors without output."""
+
+from __future__ import annotations
+
+import shutil
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from conftest import run_cli
+from mlspipe.cli import build_parser
+from mlspipe.io import load_field, read_points
+from mlspipe.mls import IMLSSurface
+
+
+def subcommands():
+    parser = build_parser()
+    action = next(a for a in parser._actions if a.dest == "command")
+    return sorted(action.choices)
+
+
+def test_console_script_is_installed():
+    exe = Path(sys.executable).parent / "mlspipe"
+    assert exe.exists() or shutil.which("mlspipe"), "the mlspipe console script is not installed"
+
+
+@pytest.mark.parametrize("command", subcommands())
+def test_every_subcommand_has_help(command):
+    # in-process: argparse prints help and exits 0
+    with pytest.raises(SystemExit) as done:
+        build_parser().parse_args([command, "--help"])
+    assert done.value.code == 0
+
+
+def test_top_level_help_lists_curves_commands():
+    out = run_cli("--help").stdout
+    for cmd in ("generate-curve", "load-points", "field", "plot-field", "plot-fields"):
+        assert cmd in out
+
+
+def test_round_trip_generate_load_field_plot(tmp_path):
+    raw, pts, fld, fig = (tmp_path / n for n in ("raw.csv", "pts.csv", "f.npz", "f.png"))
+    run_cli("generate-curve", "--shape", "ellipse", "--n", "80", "--noise", "0.01", "--seed", "4", "-o", raw)
+    run_cli("load-points", raw, "-o", pts)
+    run_cli("field", pts, "-o", fld, "--sigma", "0.1", "--resolution", "40", "--margin", "0.2")
+    run_cli("plot-field", fld, "--points", pts, "-o", fig)
+    points, normals = read_points(pts)
+    field = load_field(fld)
+    x, y, f, defined = field["x"], field["y"], field["f"], field["defined"]
+    assert x.size == 40 and f.shape == (y.size, x.size) and defined.dtype == bool
+    assert float(field["sigma"]) == 0.1
+    # margin 0.2 of the longer side around the bounding box
+    span = np.ptp(points, axis=0).max()
+    assert x[0] == pytest.approx(points[:, 0].min() - 0.2 * span, abs=1e-9)
+    # the stored grid equals evaluating the library at the nodes: f[j, i] = f(x[i], y[j])
+    X, Y = np.meshgrid(x, y)
+    res = IMLSSurface(points, normals, sigma=0.1)(np.c_[X.ravel(), Y.ravel()])
+    assert np.array_equal(res.defined.reshape(f.shape), defined)
+    assert np.allclose(res.value.reshape(f.shape), f, rtol=1e-12, atol=1e-14)
+    assert fig.stat().st_size > 10_000 and fig.read_bytes()[:4] == b"\x89PNG"
+
+
+def test_plot_fields_side_by_side(tmp_path):
+    pts = tmp_path / "p.csv"
+    run_cli("generate-curve", "--shape", "square", "--n", "60", "-o", pts)
+    fields = []
+    for s in ("0.1", "0.2"):
+        fields.append(tmp_path / f"f{s}.npz")
+        run_cli("field", pts, "-o", fields[-1], "--sigma", s, "--resolution", "32")
+    run_cli("plot-fields", *fields, "--points", pts, "--title", "sweep", "-o", tmp_path / "s.png")
+    assert (tmp_path / "s.png").stat().st_size > 10_000
+
+
+@pytest.mark.parametrize("args, message", [
+    (["field", "{d}/missing.csv", "-o", "{d}/out.npz", "--sigma", "0.1"], "missing.csv: no such file"),
+    (["field", "{d}/bad.csv", "-o", "{d}/out.npz", "--sigma", "0.1"], "bad.csv: line 3: expected 4 values"),
+    (["field", "{d}/p3.csv", "-o", "{d}/out.npz", "--sigma", "0.1"], "p3.csv: needs 2D points"),
+    (["field", "{d}/good.csv", "-o", "{d}/out.npz", "--sigma", "-1"], "sigma must be a finite number > 0"),
+    (["load-points", "{d}/zero.csv", "-o", "{d}/out.csv"], "zero.csv: 1 zero-length normal"),
+    (["plot-field", "{d}/good.csv", "-o", "{d}/out.png"], "good.csv: not a readable .npz field"),
+])
+def test_bad_input_gives_one_line_and_no_output(tmp_path, args, message):
+    (tmp_path / "bad.csv").write_text("x,y,nx,ny\n0,0,1,0\n1,1\n")
+    (tmp_path / "good.csv").write_text("x,y,nx,ny\n0,0,1,0\n1,0,1,0\n")
+    (tmp_path / "zero.csv").write_text("x,y,nx,ny\n0,0,0,0\n")
+    (tmp_path / "p3.csv").write_text("x,y,z,nx,ny,nz\n0,0,0,1,0,0\n")
+    before = {p.name: p.read_bytes() for p in tmp_path.iterdir()}
+    proc = run_cli(*[a.format(d=tmp_path) for a in args], check=False)
+    assert proc.returncode == 1
+    lines = proc.stderr.strip().splitlines()
+    assert len(lines) == 1 and "error:" in lines[0] and message in lines[0], proc.stderr
+    after = {p.name: p.read_bytes() for p in tmp_path.iterdir()}
+    assert after == before          # no output, no temporary file, inputs untouched
+
+
+def test_usage_errors_exit_nonzero(tmp_path):
+    proc = run_cli("field", "x.csv", check=False)
+    assert proc.returncode == 2 and "required" in proc.stderr
+    proc = run_cli("generate-curve", "--shape", "circle", "-o", tmp_path / "c.csv", check=False)
+    assert proc.returncode == 2 and "invalid choice" in proc.stderr
+
+
+def test_exercise_curve_field(shared_data, tmp_path):
+    out = tmp_path / "f.npz"
+    run_cli("field", shared_data / "curves" / "curve_data1.mat", "-o", out, "--sigma", "0.2", "--resolution", "64")
+    field = load_field(out)
+    assert field["defined"].mean() > 0.5 and np.isfinite(field["f"]).all()

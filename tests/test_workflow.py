@@ -1,0 +1,91 @@
+"""The Snakemake workflow: lint, dry run, config validation and a real tiny run."""
+
+from __future__ import annotations
+
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+import yaml
+
+from conftest import REPO
+from mlspipe.io import load_field
+
+SNAKEMAKE = [sys.executable, "-m", "snakemake"]
+
+
+def snakemake(*args, cwd=REPO, check=True):
+    proc = subprocess.run([*SNAKEMAKE, "--snakefile", str(REPO / "Snakefile"), *map(str, args)],
+                          cwd=cwd, capture_output=True, text=True)
+    if check and proc.returncode != 0:
+        raise AssertionError(f"snakemake {' '.join(map(str, args))} failed:\n{proc.stdout}\n{proc.stderr}")
+    return proc
+
+
+def write_config(path: Path, cfg: dict) -> Path:
+    path.write_text(yaml.safe_dump(cfg))
+    return path
+
+
+TINY = {"curves": {"datasets": {"sq": {"generate": {"shape": "square", "n": 40, "noise": 0.005, "seed": 1}},
+                                "sn": {"generate": {"shape": "sine", "n": 30, "seed": 2}, "sigmas": [0.3]}},
+                   "sigmas": [0.15, 0.3], "resolution": 24}}
+
+
+def test_lint_is_clean():
+    proc = snakemake("--lint")
+    assert "Congratulations, your workflow is in a good condition!" in proc.stdout + proc.stderr
+
+
+def test_default_config_dry_run_plans_the_curve_stage(tmp_path):
+    # in an empty directory, so that nothing is up to date
+    proc = snakemake("-n", "--cores", "1", "--configfile", REPO / "config.yaml", "--directory", tmp_path)
+    out = proc.stdout + proc.stderr
+    for rule in ("generate_curve", "load_points", "field", "plot_field", "plot_fields"):
+        assert f"rule {rule}:" in out or f"\n{rule} " in out, rule
+
+
+def test_default_config_has_three_generated_curves_at_three_sigmas():
+    cfg = yaml.safe_load((REPO / "config.yaml").read_text())["curves"]
+    assert len(cfg["datasets"]) >= 3 and len(cfg["sigmas"]) >= 3
+    assert all("generate" in spec for spec in cfg["datasets"].values())
+
+
+def test_misspelled_key_is_an_error_naming_it(tmp_path):
+    cfg = write_config(tmp_path / "c.yaml", {"curves": {"sigmaz": [0.1]}})
+    proc = snakemake("-n", "--configfile", cfg, "--directory", tmp_path, check=False)
+    assert proc.returncode != 0
+    assert "sigmaz" in proc.stdout + proc.stderr
+
+
+def test_dataset_needs_path_or_generator(tmp_path):
+    cfg = write_config(tmp_path / "c.yaml", {"curves": {"datasets": {"a": {"sigmas": [0.1]}}}})
+    proc = snakemake("-n", "--configfile", cfg, "--directory", tmp_path, check=False)
+    assert proc.returncode != 0 and "exactly one of 'path' or 'generate'" in proc.stdout + proc.stderr
+
+
+def test_exercise_config_dry_run(shared_data):
+    proc = snakemake("-n", "--cores", "1", "--configfile", REPO / "config" / "exercise.yaml",
+                     "--config", f"shared_data={shared_data}")
+    assert "curve_data3" in proc.stdout + proc.stderr
+
+
+@pytest.mark.slow
+def test_tiny_run_in_a_temporary_directory(tmp_path):
+    cfg = write_config(tmp_path / "tiny.yaml", TINY)
+    snakemake("--cores", "2", "--configfile", cfg, "--directory", tmp_path)
+    res = tmp_path / "results" / "curves"
+    figures = sorted(p.relative_to(res).as_posix() for p in res.glob("*/figures/*.png"))
+    assert figures == ["sn/figures/field_sigma~0.3.png", "sn/figures/sweep.png",
+                       "sq/figures/field_sigma~0.15.png", "sq/figures/field_sigma~0.3.png",
+                       "sq/figures/sweep.png"]
+    field = load_field(res / "sq" / "field" / "sigma~0.15.npz")
+    assert field["x"].size == 24 and float(field["sigma"]) == 0.15 and np.isfinite(field["f"]).all()
+    # logs and per-rule benchmarks were written
+    assert (tmp_path / "results" / "logs" / "field" / "sq_sigma~0.15.log").exists()
+    assert (tmp_path / "results" / "benchmarks" / "field" / "sq_sigma~0.15.tsv").exists()
+    # a second run has nothing to do
+    again = snakemake("--cores", "2", "--configfile", cfg, "--directory", tmp_path, "-n")
+    assert "Nothing to be done" in again.stdout + again.stderr
