@@ -115,47 +115,80 @@ def imls_csr(queries: FloatArray, points: FloatArray, normals: FloatArray,
     return f, (grad if gradient else None), defined
 
 
+#: Side of the square tiles of grid nodes processed together (two float64
+#: accumulators of 64 x 64 nodes = 64 KiB, which stay in cache).
+_TILE = 64
+
+
+@numba.njit(cache=True)
+def _bucket_samples(x, y, points, r, tile, tiles_x, tiles_y):
+    """CSR lists of the samples whose disk of radius r may touch each tile."""
+    n = points.shape[0]
+    lo = np.empty((n, 2), np.int64)
+    hi = np.empty((n, 2), np.int64)
+    counts = np.zeros(tiles_x * tiles_y + 1, np.int64)
+    for i in range(n):
+        # one node of slack each side; the exact disk test in the kernel decides
+        a0 = max(np.searchsorted(x, points[i, 0] - r) - 1, 0) // tile
+        a1 = (min(np.searchsorted(x, points[i, 0] + r, side="right") + 1, x.size) - 1) // tile
+        b0 = max(np.searchsorted(y, points[i, 1] - r) - 1, 0) // tile
+        b1 = (min(np.searchsorted(y, points[i, 1] + r, side="right") + 1, y.size) - 1) // tile
+        lo[i, 0], lo[i, 1], hi[i, 0], hi[i, 1] = a0, b0, a1, b1
+        for tb in range(b0, b1 + 1):
+            for ta in range(a0, a1 + 1):
+                counts[tb * tiles_x + ta + 1] += 1
+    ptr = np.cumsum(counts)
+    fill = ptr[:-1].copy()
+    members = np.empty(ptr[-1], np.int64)
+    for i in range(n):                       # in sample order: a fixed summation order
+        for tb in range(lo[i, 1], hi[i, 1] + 1):
+            for ta in range(lo[i, 0], hi[i, 0] + 1):
+                t = tb * tiles_x + ta
+                members[fill[t]] = i
+                fill[t] += 1
+    return ptr, members
+
+
 @numba.njit(parallel=True, cache=True)
-def _imls_grid_kernel(x, y, points, normals, inv_s2, r, r2max, bounds, num, den):
-    nchunks = bounds.shape[0] - 1
-    nx_nodes = x.size
-    for c in numba.prange(nchunks):
-        ex = np.empty(nx_nodes)
-        gx = np.empty(nx_nodes)
-        for i in range(bounds[c], bounds[c + 1]):
+def _imls_grid_kernel(x, y, points, normals, inv_s2, r2max, tile, tiles_x, ptr, members, num, den):
+    ntiles = ptr.size - 1
+    for t in numba.prange(ntiles):
+        a0 = (t % tiles_x) * tile
+        b0 = (t // tiles_x) * tile
+        a1 = min(a0 + tile, x.size)
+        b1 = min(b0 + tile, y.size)
+        tn = np.zeros((b1 - b0, a1 - a0))
+        td = np.zeros((b1 - b0, a1 - a0))
+        ex = np.empty(a1 - a0)
+        gx = np.empty(a1 - a0)
+        tx2 = np.empty(a1 - a0)
+        for k in range(ptr[t], ptr[t + 1]):
+            i = members[k]
             px = points[i, 0]
             py = points[i, 1]
             nx = normals[i, 0]
             ny = normals[i, 1]
-            # one node of slack each side; the exact disk test below decides
-            i0 = max(np.searchsorted(x, px - r) - 1, 0)
-            i1 = min(np.searchsorted(x, px + r, side="right") + 1, nx_nodes)
-            j0 = max(np.searchsorted(y, py - r) - 1, 0)
-            j1 = min(np.searchsorted(y, py + r, side="right") + 1, y.size)
-            for a in range(i0, i1):
-                t = x[a] - px
-                ex[a] = math.exp(-t * t * inv_s2)
-                gx[a] = nx * t
-            for j in range(j0, j1):
+            for a in range(a0, a1):
+                tx = x[a] - px
+                tx2[a - a0] = tx * tx
+                ex[a - a0] = math.exp(-tx * tx * inv_s2)
+                gx[a - a0] = nx * tx
+            for j in range(b0, b1):
                 ty = y[j] - py
                 ty2 = ty * ty
                 if ty2 >= r2max:
                     continue
-                # nodes of this row inside the disk: a contiguous run; find its ends with
-                # the same test as the CSR kernel (tx*tx + ty*ty < r2max), then no branch
-                half = math.sqrt(r2max - ty2)
-                lo = max(np.searchsorted(x, px - half) - 1, i0)
-                hi = min(np.searchsorted(x, px + half, side="right") + 1, i1)
-                while lo < hi and not ((x[lo] - px) * (x[lo] - px) + ty2 < r2max):
-                    lo += 1
-                while hi > lo and not ((x[hi - 1] - px) * (x[hi - 1] - px) + ty2 < r2max):
-                    hi -= 1
                 ey = math.exp(-ty2 * inv_s2)
                 gy = ny * ty
-                for a in range(lo, hi):
-                    w = ex[a] * ey
-                    den[c, j, a] += w
-                    num[c, j, a] += w * (gx[a] + gy)
+                row = j - b0
+                for a in range(a1 - a0):
+                    # the CSR kernel's own test: r2 = tx*tx + ty*ty < r2max
+                    if tx2[a] + ty2 < r2max:
+                        w = ex[a] * ey
+                        td[row, a] += w
+                        tn[row, a] += w * (gx[a] + gy)
+        num[b0:b1, a0:a1] = tn
+        den[b0:b1, a0:a1] = td
 
 
 def imls_grid(x: FloatArray, y: FloatArray, points: FloatArray, normals: FloatArray, *,
@@ -163,8 +196,10 @@ def imls_grid(x: FloatArray, y: FloatArray, points: FloatArray, normals: FloatAr
     """IMLS value on the regular 2D grid ``x`` × ``y``, by splatting each sample.
 
     Exactly the value of :func:`imls_csr` at the grid nodes (same cut-off test), but
-    each sample adds its separable Gaussian to the window of nodes within reach, so
-    no neighbour search is needed and the cost is one multiply-add per pair.
+    each sample adds its separable Gaussian to the nodes within reach, so no
+    neighbour search is needed and the cost is about one multiply-add per pair. The
+    grid is processed in tiles of 64 x 64 nodes, in parallel, each with the samples
+    that reach it, in sample order: the result does not depend on the thread count.
 
     Parameters
     ----------
@@ -184,17 +219,15 @@ def imls_grid(x: FloatArray, y: FloatArray, points: FloatArray, normals: FloatAr
     """
     x = np.ascontiguousarray(x, np.float64)
     y = np.ascontiguousarray(y, np.float64)
-    nthreads = numba.get_num_threads()
-    n = points.shape[0]
-    nchunks = max(1, min(nthreads, n))
-    bounds = np.linspace(0, n, nchunks + 1).astype(np.int64)
-    num = np.zeros((nchunks, y.size, x.size))
-    den = np.zeros((nchunks, y.size, x.size))
+    points = np.ascontiguousarray(points, np.float64)
+    normals = np.ascontiguousarray(normals, np.float64)
     r = cutoff * sigma
-    _imls_grid_kernel(x, y, np.ascontiguousarray(points, np.float64), np.ascontiguousarray(normals, np.float64),
-                      1.0 / sigma**2, r, r * r, bounds, num, den)
-    num = num.sum(axis=0)
-    den = den.sum(axis=0)
+    tiles_x = -(-x.size // _TILE)
+    tiles_y = -(-y.size // _TILE)
+    ptr, members = _bucket_samples(x, y, points, r, _TILE, tiles_x, tiles_y)
+    num = np.empty((y.size, x.size))
+    den = np.empty((y.size, x.size))
+    _imls_grid_kernel(x, y, points, normals, 1.0 / sigma**2, r * r, _TILE, tiles_x, ptr, members, num, den)
     defined = den > 0.0
     f = np.zeros_like(num)
     np.divide(num, den, out=f, where=defined)
