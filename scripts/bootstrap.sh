@@ -9,7 +9,8 @@ cd "$(dirname "$0")/.."
 
 VENV=${VENV:-.venv}
 PYTHON=${PYTHON:-python3}
-SYSTEM_PACKAGES=(libusb-1.0-0 libvulkan1 mesa-vulkan-drivers)
+# libusb, EGL and GL are linked by open3d.pybind; Vulkan + Mesa run its offscreen renderer.
+SYSTEM_PACKAGES=(libusb-1.0-0 libvulkan1 mesa-vulkan-drivers libegl1 libgl1)
 STAMP="$VENV/.mlspipe-installed"
 
 say() { printf 'bootstrap: %s\n' "$*" >&2; }
