@@ -9,8 +9,9 @@ cd "$(dirname "$0")/.."
 
 VENV=${VENV:-.venv}
 PYTHON=${PYTHON:-python3}
-# libusb, EGL and GL are linked by open3d.pybind; Vulkan + Mesa run its offscreen renderer.
-SYSTEM_PACKAGES=(libusb-1.0-0 libvulkan1 mesa-vulkan-drivers libegl1 libgl1)
+# libusb, EGL and GL are linked by open3d.pybind; Vulkan + Mesa run its offscreen renderer;
+# PyMeshLab's I/O and filter plugins link libOpenGL (without it they silently fail to load).
+SYSTEM_PACKAGES=(libusb-1.0-0 libvulkan1 mesa-vulkan-drivers libegl1 libgl1 libopengl0)
 STAMP="$VENV/.mlspipe-installed"
 
 say() { printf 'bootstrap: %s\n' "$*" >&2; }
@@ -54,7 +55,14 @@ if [[ ! -f "$STAMP" || "$(cat "$STAMP")" != "$want" ]]; then
     say "installing mlspipe and its dependencies into $VENV (first time: a few minutes)"
     "$VENV/bin/python" -m pip install --quiet --disable-pip-version-check --upgrade "pip>=23.1"
     "$VENV/bin/python" -m pip install --quiet --disable-pip-version-check -e ".[cpu,test]"
-    # Import once: proves the system libraries are there and fills numba's cache.
-    "$VENV/bin/python" -c 'import open3d, pymeshlab, cv2, mlspipe; print("bootstrap: ok, mlspipe", mlspipe.__version__, "open3d", open3d.__version__)' >&2
+    # Proves the system libraries are there: Open3D imports, PyMeshLab's plugins load.
+    "$VENV/bin/python" - <<'PY' >&2
+import cv2, open3d, pymeshlab
+import mlspipe
+from mlspipe.datasets import pymeshlab_sample_mesh
+ms = pymeshlab.MeshSet()
+ms.load_new_mesh(str(pymeshlab_sample_mesh("bunny.obj")))
+print("bootstrap: ok, mlspipe", mlspipe.__version__, "open3d", open3d.__version__, "opencv", cv2.__version__)
+PY
     echo "$want" > "$STAMP"
 fi
