@@ -254,3 +254,184 @@ def load_field(path: PathType) -> dict[str, np.ndarray]:
     if not np.isfinite(f).all():
         raise InputError(path, "f contains non-finite values")
     return out
+
+
+# --- images and MLS handles ------------------------------------------------------------------
+
+from typing import NamedTuple  # noqa: E402  (kept beside the code that uses it)
+
+#: Image file extensions :func:`read_image` and :func:`write_image` accept (through OpenCV).
+IMAGE_FORMATS = (".png", ".jpg", ".jpeg", ".bmp", ".tif", ".tiff", ".webp")
+_HANDLE_KEYS = ("source", "target", "segments", "description", "comment")
+__all__ += ["IMAGE_FORMATS", "read_image", "write_image", "Handles", "read_handles", "write_handles"]
+
+
+def read_image(path: PathType) -> np.ndarray:
+    """Read an image as ``(H, W)`` grey, ``(H, W, 3)`` RGB or ``(H, W, 4)`` RGBA (uint8 or uint16).
+
+    Raises
+    ------
+    InputError
+        Missing file, unknown extension, or a file OpenCV cannot decode.
+    """
+    path = Path(path)
+    _check_exists(path)
+    if path.suffix.lower() not in IMAGE_FORMATS:
+        raise InputError(path, f"unknown image format {path.suffix!r} (known: {', '.join(IMAGE_FORMATS)})")
+    cv2 = require("cv2", "reading images")
+    data = np.fromfile(path, dtype=np.uint8)
+    image = cv2.imdecode(data, cv2.IMREAD_UNCHANGED) if data.size else None
+    if image is None:
+        raise InputError(path, "not a readable image (OpenCV could not decode it)")
+    if image.dtype not in (np.uint8, np.uint16):
+        raise InputError(path, f"unsupported pixel type {image.dtype} (8- or 16-bit images only)")
+    if image.ndim == 3 and image.shape[2] == 1:
+        image = image[..., 0]
+    if image.ndim == 3:
+        code = {3: cv2.COLOR_BGR2RGB, 4: cv2.COLOR_BGRA2RGBA}.get(image.shape[2])
+        if code is None:
+            raise InputError(path, f"unsupported number of channels {image.shape[2]} (1, 3 or 4)")
+        image = cv2.cvtColor(image, code)
+    return np.ascontiguousarray(image)
+
+
+def write_image(path: PathType, image: np.ndarray) -> None:
+    """Write a grey, RGB or RGBA image (uint8 or uint16), atomically."""
+    image = np.asarray(image)
+    if image.ndim not in (2, 3) or (image.ndim == 3 and image.shape[2] not in (1, 3, 4)):
+        raise ValueError(f"image must be (H, W), (H, W, 3) or (H, W, 4), got {image.shape}")
+    if image.dtype not in (np.uint8, np.uint16):
+        raise ValueError(f"image must be uint8 or uint16, got {image.dtype}")
+    path = Path(path)
+    if path.suffix.lower() not in IMAGE_FORMATS:
+        raise ValueError(f"{path}: unknown image format {path.suffix!r} (known: {', '.join(IMAGE_FORMATS)})")
+    cv2 = require("cv2", "writing images")
+    if image.ndim == 3 and image.shape[2] in (3, 4):
+        image = cv2.cvtColor(image, cv2.COLOR_RGB2BGR if image.shape[2] == 3 else cv2.COLOR_RGBA2BGRA)
+    with atomic_path(path) as tmp:
+        ok, buf = cv2.imencode(path.suffix, image)
+        if not ok:
+            raise ValueError(f"{path}: OpenCV could not encode the image as {path.suffix}")
+        buf.tofile(tmp)
+
+
+class Handles(NamedTuple):
+    """MLS handles read from a JSON file (x, y pixel coordinates).
+
+    Attributes
+    ----------
+    source, target : (n, 2) float64 ndarray
+        Point handles ``p_i -> q_i`` (n may be 0 when there are segments).
+    segments, target_segments : (k, 2, 2) float64 ndarray
+        Line-segment handles ``[[ax, ay], [bx, by]] -> [[cx, cy], [dx, dy]]`` (k may be 0).
+    """
+
+    source: FloatArray
+    target: FloatArray
+    segments: FloatArray
+    target_segments: FloatArray
+
+
+def _json_array(path: Path, value, where: str, shape_tail: tuple[int, ...]) -> np.ndarray:
+    want = "[[x, y], ...]" if shape_tail == (2,) else "[[[ax, ay], [bx, by]], ...]"
+    if not isinstance(value, list):
+        raise InputError(path, f"{where} must be a list {want}, got {type(value).__name__}")
+    try:
+        arr = np.asarray(value, dtype=np.float64)
+    except (ValueError, TypeError):
+        raise InputError(path, f"{where} must be a list {want} of numbers") from None
+    if arr.size == 0:
+        return np.zeros((0,) + shape_tail)
+    if arr.shape[1:] != shape_tail:
+        raise InputError(path, f"{where} must be a list {want}; got an array of shape {arr.shape}")
+    bad = np.flatnonzero(~np.isfinite(arr.reshape(len(arr), -1)).all(axis=1))
+    if bad.size:
+        raise InputError(path, f"{where}[{bad[0]}] is not finite: {arr[bad[0]].tolist()}")
+    return np.ascontiguousarray(arr)
+
+
+def read_handles(path: PathType) -> Handles:
+    """Read MLS handles from JSON.
+
+    The file is ``{"source": [[x, y], ...], "target": [[x, y], ...]}`` with an optional
+    ``"segments": {"source": [[[x, y], [x, y]], ...], "target": [...]}`` and optional
+    ``"description"``/``"comment"`` strings. Coordinates are pixels, x to the right,
+    y down, the centre of the top-left pixel at (0, 0); sub-pixel values and positions
+    outside the image are allowed.
+
+    Raises
+    ------
+    InputError
+        Missing file, invalid JSON, unknown keys, wrong shapes, non-finite numbers,
+        mismatched source/target counts, duplicate source handles, zero-length segments
+        or no handle at all.
+    """
+    import json
+
+    path = Path(path)
+    _check_exists(path)
+    try:
+        data = json.loads(path.read_text(encoding="utf-8"))
+    except UnicodeDecodeError:
+        raise InputError(path, "not a UTF-8 text file") from None
+    except json.JSONDecodeError as exc:
+        raise InputError(path, f"not valid JSON (line {exc.lineno}, column {exc.colno}: {exc.msg})") from None
+    if not isinstance(data, dict):
+        raise InputError(path, f"must hold a JSON object with 'source' and 'target', got {type(data).__name__}")
+    unknown = sorted(set(data) - set(_HANDLE_KEYS))
+    if unknown:
+        raise InputError(path, f"unknown key(s) {', '.join(map(repr, unknown))} (known: {', '.join(_HANDLE_KEYS)})")
+    if "segments" not in data:
+        missing = [k for k in ("source", "target") if k not in data]
+        if missing:
+            raise InputError(path, f"missing key(s) {', '.join(map(repr, missing))}")
+    p = _json_array(path, data.get("source", []), "source", (2,))
+    q = _json_array(path, data.get("target", []), "target", (2,))
+    if p.shape != q.shape:
+        raise InputError(path, f"source has {len(p)} handle(s) but target has {len(q)}")
+    s = t = np.zeros((0, 2, 2))
+    if "segments" in data:
+        seg = data["segments"]
+        if not isinstance(seg, dict) or set(seg) != {"source", "target"}:
+            raise InputError(path, "segments must be an object {\"source\": [...], \"target\": [...]}")
+        s = _json_array(path, seg["source"], "segments.source", (2, 2))
+        t = _json_array(path, seg["target"], "segments.target", (2, 2))
+        if s.shape != t.shape:
+            raise InputError(path, f"segments.source has {len(s)} segment(s) but segments.target has {len(t)}")
+    if len(p) + len(s) == 0:
+        raise InputError(path, "has no handles (source is empty and there are no segments)")
+    from .warp import check_handles
+
+    try:
+        check_handles(p, q, segments=s, target_segments=t, method="rigid")
+    except ValueError as exc:
+        raise InputError(path, str(exc)) from None
+    return Handles(p, q, s, t)
+
+
+def write_handles(path: PathType, handles: Handles, *, description: str | None = None) -> None:
+    """Write handles as JSON (the format :func:`read_handles` reads), atomically."""
+    import json
+
+    p, q, s, t = (np.asarray(a, np.float64) for a in handles)
+    data: dict = {}
+    if description:
+        data["description"] = description
+    data["source"] = p.reshape(-1, 2).tolist()
+    data["target"] = q.reshape(-1, 2).tolist()
+    if s.size:
+        data["segments"] = {"source": s.reshape(-1, 2, 2).tolist(), "target": t.reshape(-1, 2, 2).tolist()}
+    def rows(values, indent):  # one handle per line
+        if not values:
+            return "[]"
+        pad = " " * indent
+        return "[\n" + ",\n".join(pad + "  " + json.dumps(v) for v in values) + "\n" + pad + "]"
+
+    parts = [f'  "description": {json.dumps(description)}'] if description else []
+    parts += [f'  "source": {rows(data["source"], 2)}', f'  "target": {rows(data["target"], 2)}']
+    if "segments" in data:
+        seg = data["segments"]
+        parts.append(f'  "segments": {{\n    "source": {rows(seg["source"], 4)},\n'
+                     f'    "target": {rows(seg["target"], 4)}\n  }}')
+    with atomic_path(path) as tmp:
+        tmp.write_text("{\n" + ",\n".join(parts) + "\n}\n", encoding="utf-8")

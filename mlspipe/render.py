@@ -114,3 +114,91 @@ def plot_fields(path: PathType, fields: Sequence[dict], points: FloatArray | Non
     with atomic_path(path) as tmp:
         fig.savefig(tmp, dpi=dpi)
     plt.close(fig)
+
+
+# --- MLS image deformation ---------------------------------------------------------------------
+
+__all__ += ["plot_warps"]
+
+
+def _show_image(ax, image: np.ndarray) -> None:
+    """Draw an image (grey, RGB or RGBA, uint8/uint16) in pixel coordinates, on a light checker."""
+    img = np.asarray(image)
+    if img.dtype == np.uint16:
+        img = (img / 257.0).astype(np.uint8)
+    h, w = img.shape[:2]
+    if img.ndim == 3 and img.shape[2] == 4:
+        yy, xx = np.mgrid[0:h, 0:w]
+        bg = np.where(((xx // 12 + yy // 12) % 2)[..., None] == 0, 235, 210).astype(np.float64)
+        a = img[..., 3:4] / 255.0
+        img = (img[..., :3] * a + bg * (1 - a)).astype(np.uint8)
+    ax.imshow(img, cmap="gray" if img.ndim == 2 else None, extent=(-0.5, w - 0.5, h - 0.5, -0.5),
+              interpolation="nearest")
+    ax.set_xlim(-0.5, w - 0.5)
+    ax.set_ylim(h - 0.5, -0.5)
+    ax.set_xticks([])
+    ax.set_yticks([])
+
+
+def _draw_handles(ax, source: FloatArray, target: FloatArray, segments: FloatArray, target_segments: FloatArray,
+                  *, arrows: bool, at: str) -> None:
+    """Handles as dots (at 'source' or 'target') with arrows p -> q; segments as lines."""
+    arrow_kw = dict(arrowstyle="-|>", color="#d62728", lw=1.3, mutation_scale=9, shrinkA=0, shrinkB=0)
+    pts, other = (source, target) if at == "source" else (target, source)
+    segs, other_segs = (segments, target_segments) if at == "source" else (target_segments, segments)
+    if arrows:
+        for a, b in zip(source, target):
+            if np.hypot(*(b - a)) > 0.5:
+                ax.annotate("", xy=b, xytext=a, arrowprops=arrow_kw, zorder=4)
+        for sa, sb in zip(segments, target_segments):
+            for k in range(2):
+                if np.hypot(*(sb[k] - sa[k])) > 0.5:
+                    ax.annotate("", xy=sb[k], xytext=sa[k], arrowprops=arrow_kw, zorder=4)
+    if len(pts):
+        ax.scatter(pts[:, 0], pts[:, 1], s=22, color="#1f77b4" if at == "source" else "#d62728",
+                   edgecolors="white", linewidths=0.8, zorder=5)
+    for seg in segs:
+        ax.plot(seg[:, 0], seg[:, 1], color="#1f77b4" if at == "source" else "#d62728", lw=2.2,
+                solid_capstyle="round", zorder=5)
+    if at == "source" and arrows:
+        if len(target):
+            ax.scatter(target[:, 0], target[:, 1], s=14, facecolors="none", edgecolors="#d62728", linewidths=1.0,
+                       zorder=5)
+        for seg in target_segments:
+            ax.plot(seg[:, 0], seg[:, 1], color="#d62728", lw=1.2, ls="--", zorder=5)
+
+
+def plot_warps(path: PathType, source_image: np.ndarray, warped: dict, handles, *,
+               suptitle: str | None = None, dpi: int = 130) -> None:
+    """The source image with its handles and arrows p -> q, then each warped image beside it.
+
+    Parameters
+    ----------
+    path : str or path-like
+        Output figure.
+    source_image : ndarray
+        The undeformed image (grey, RGB or RGBA).
+    warped : dict
+        Panel title (e.g. the method) -> warped image, in panel order.
+    handles : mlspipe.io.Handles
+        Source and target handles (points and segments).
+    """
+    p, q, s, t = (np.asarray(a, np.float64) for a in handles)
+    p, q, s, t = p.reshape(-1, 2), q.reshape(-1, 2), s.reshape(-1, 2, 2), t.reshape(-1, 2, 2)
+    plt = _pyplot()
+    k = 1 + len(warped)
+    h, w = np.asarray(source_image).shape[:2]
+    width = 3.3 * k
+    fig, axes = plt.subplots(1, k, figsize=(width, 3.3 * h / w + 0.6), constrained_layout=True, squeeze=False)
+    _show_image(axes[0, 0], source_image)
+    _draw_handles(axes[0, 0], p, q, s, t, arrows=True, at="source")
+    axes[0, 0].set_title("source, handles p → q", fontsize=9)
+    for ax, (title, image) in zip(axes[0, 1:], warped.items()):
+        _show_image(ax, image)
+        _draw_handles(ax, p, q, s, t, arrows=False, at="target")
+        ax.set_title(title, fontsize=9)
+    if suptitle:
+        fig.suptitle(suptitle, fontsize=10)
+    with atomic_path(path) as tmp:
+        fig.savefig(tmp, dpi=dpi)
+    plt.close(fig)

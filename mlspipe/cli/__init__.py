@@ -18,7 +18,7 @@ from typing import Sequence
 from .. import __version__
 
 #: Stage modules, each with ``register(subparsers)``.
-_STAGES = ("curves",)
+_STAGES = ("curves", "warp")
 
 log = logging.getLogger("mlspipe")
 

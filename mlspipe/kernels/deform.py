@@ -1,0 +1,780 @@
+r"""Moving-least-squares deformations of the plane (Schaefer, McPhail, Warren 2006).
+
+Points are row vectors :math:`(x, y)`; :math:`\perp(x, y) = (-y, x)`. The handles are
+*control points* :math:`p_k \to q_k`: point handles, and the two end points of each
+line-segment handle. At an evaluation point :math:`v` every control point gets
+
+* a weight :math:`\omega_k` of the centroids, :math:`p^* = \sum_k \omega_k p_k`,
+  :math:`q^* = \sum_k \omega_k q_k` (:math:`\sum_k \omega_k = 1`);
+* a weighted vector :math:`u_k` with :math:`\sum_k u_k = 0`, for which the weighted
+  sums of the paper are :math:`\sum_i w_i \hat p_i^T \hat q_i = \sum_k u_k^T \hat q_k`
+  and :math:`\sum_i w_i \hat p_i^T \hat p_i = \sum_k u_k^T \hat p_k`.
+
+For a point handle, :math:`u_i = w_i \hat p_i` with :math:`w_i = |p_i - v|^{-2\alpha}`.
+For a segment :math:`a b \to c d` (paper §3, :math:`\alpha = 2`) the integrals
+:math:`\delta_{00}, \delta_{01}, \delta_{11}` of :func:`segment_weights` give
+:math:`u_a = \delta_{00}\hat a + \delta_{01}\hat b` and
+:math:`u_b = \delta_{01}\hat a + \delta_{11}\hat b`. With :math:`d = v - p^*`:
+
+affine
+    :math:`f(v) = d\,M^{-1} \sum_k u_k^T \hat q_k + q^*`, :math:`M = \sum_k u_k^T \hat p_k`.
+similarity
+    in complex numbers, :math:`c_k = \overline{u_k}\, d` (the paper's
+    :math:`A_i = w_i [\hat p_i; -\hat p_i^\perp][d; -d^\perp]^T` acting on a row vector is
+    multiplication by :math:`c_i`), :math:`f(v) = \sum_k \hat q_k c_k / \mu_s + q^*`,
+    :math:`\mu_s = \sum_k u_k \cdot \hat p_k`.
+rigid
+    :math:`\vec f = \sum_k \hat q_k c_k`, :math:`f(v) = |d|\,\vec f / |\vec f| + q^*`.
+
+Because :math:`\sum_k u_k = 0` every method is linear in the targets (rigid up to the
+final normalisation), which is what the precomputation uses: everything that does not
+depend on :math:`q` is computed once per evaluation point (:class:`MLSCoefficients`).
+
+Limits (never NaN): a point within ``SNAP`` of a point handle maps to its target; a
+point on a segment handle maps to the matching point of the target segment; in rigid,
+:math:`\vec f = 0` or :math:`d = 0` (0/0) gives :math:`q^*`; where the affine moment
+matrix is numerically singular at one point, that point uses the similarity solution.
+
+Plain float64 arrays in and out; the loops are numba-compiled, parallel over points.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numba
+import numpy as np
+
+from .._typing import FloatArray
+
+__all__ = ["METHODS", "SNAP", "segment_weights", "deform", "MLSCoefficients", "control_points"]
+
+#: The three deformations, in the paper's order.
+METHODS = ("affine", "similarity", "rigid")
+_CODE = {m: i for i, m in enumerate(METHODS)}
+
+#: A point closer than this (squared: ``SNAP**2``) to a point handle is on the handle.
+SNAP = 1e-12
+_SNAP2 = SNAP * SNAP
+#: A point is on a segment if it is between its ends and sin(angle) below this.
+_SEG_SNAP = 1e-14
+#: Below this angle (radians) the segment integrals use their series (no cancellation).
+_SERIES_PHI = 0.5
+
+
+# --- line segments --------------------------------------------------------------------------
+
+
+@numba.njit(cache=True, inline="always")
+def _x_minus_sin(x):
+    """x - sin x without cancellation."""
+    if x > 1.0:
+        return x - math.sin(x)
+    # alternating series sum_{n>=1} (-1)^(n+1) x^(2n+1) / (2n+1)!; 11 terms reach 1e-17 at x = 1
+    term = x * x * x / 6.0
+    total = term
+    x2 = x * x
+    for n in range(2, 13):
+        term *= -x2 / ((2 * n) * (2 * n + 1))
+        total += term
+    return total
+
+
+@numba.njit(cache=True, inline="always")
+def _sin_minus_xcos(x):
+    """sin x - x cos x without cancellation."""
+    if x > _SERIES_PHI:
+        return math.sin(x) - x * math.cos(x)
+    # sum_{n>=1} (-1)^(n+1) 2n x^(2n+1) / (2n+1)!
+    x2 = x * x
+    fact = 6.0  # (2n+1)! for n = 1
+    power = x * x2
+    total = 2.0 * power / fact
+    sign = -1.0
+    for n in range(2, 12):
+        fact *= (2 * n) * (2 * n + 1)
+        power *= x2
+        total += sign * 2.0 * n * power / fact
+        sign = -sign
+    return total
+
+
+@numba.njit(cache=True)
+def _segment_deltas(vx, vy, ax, ay, bx, by):
+    """delta00, delta01, delta11 of segment ab at v; on_segment, t of v on it.
+
+    With phi the angle at v between a - v and b - v, r_a = |a - v|, r_b = |b - v|,
+    s = sin(phi), L = |b - a|, the closed forms of mls-math.md §5 are
+
+        delta00 = L (2 phi - sin 2 phi) / (4 r_a^3 r_b s^3)
+        delta01 = L (sin phi - phi cos phi) / (2 r_a^2 r_b^2 s^3)
+        delta11 = L (2 phi - sin 2 phi) / (4 r_a r_b^3 s^3)
+
+    (the same as L/(2 Delta^2) (beta01/beta00 + beta11 phi/|Delta|) etc.), evaluated
+    with series near phi = 0 so that the collinear limit (L/(3 r_a^3 r_b), ...) is
+    reached smoothly without a branch.
+    """
+    pax = ax - vx
+    pay = ay - vy
+    pbx = bx - vx
+    pby = by - vy
+    ra2 = pax * pax + pay * pay
+    rb2 = pbx * pbx + pby * pby
+    cross = pax * pby - pay * pbx
+    dot = pax * pbx + pay * pby
+    ra = math.sqrt(ra2)
+    rb = math.sqrt(rb2)
+    ex = bx - ax
+    ey = by - ay
+    ll2 = ex * ex + ey * ey
+    if dot <= 0.0 and abs(cross) <= _SEG_SNAP * ra * rb:
+        # on the closed segment (includes v = a or v = b)
+        t = ((vx - ax) * ex + (vy - ay) * ey) / ll2
+        t = min(max(t, 0.0), 1.0)
+        return 0.0, 0.0, 0.0, True, t
+    L = math.sqrt(ll2)
+    phi = math.atan2(abs(cross), dot)
+    if phi < 1e-4:
+        # collinear outside the segment, or nearly: two terms of the series in phi
+        # (error ~phi^4 < 1e-16); the limits are the collinear closed forms
+        p2 = phi * phi
+        g0 = 2.0 / 3.0 + p2 / 5.0
+        g1 = 1.0 / 3.0 + 2.0 * p2 / 15.0
+    else:
+        # sin(phi) from phi keeps numerator and denominator consistent near 0; near pi
+        # the cross product is the accurate one
+        s = math.sin(phi) if phi < _SERIES_PHI else abs(cross) / (ra * rb)
+        s3 = s * s * s
+        g0 = _x_minus_sin(2.0 * phi) / (2.0 * s3)
+        g1 = _sin_minus_xcos(phi) / s3
+    d00 = L * g0 / (2.0 * ra2 * ra * rb)
+    d01 = L * g1 / (2.0 * ra2 * rb2)
+    d11 = L * g0 / (2.0 * ra * rb2 * rb)
+    return d00, d01, d11, False, 0.0
+
+
+@numba.njit(parallel=True, cache=True)
+def _segment_weights_kernel(v, a, b, out, on, t):
+    m = v.shape[0]
+    k = a.shape[0]
+    for i in numba.prange(m):
+        for j in range(k):
+            d00, d01, d11, snapped, tt = _segment_deltas(v[i, 0], v[i, 1], a[j, 0], a[j, 1], b[j, 0], b[j, 1])
+            out[i, j, 0] = d00
+            out[i, j, 1] = d01
+            out[i, j, 2] = d11
+            on[i, j] = snapped
+            t[i, j] = tt
+
+
+def segment_weights(v: FloatArray, a: FloatArray, b: FloatArray) -> tuple[FloatArray, np.ndarray, FloatArray]:
+    r"""Closed-form weight integrals of line segments at evaluation points.
+
+    For the segment :math:`p(t) = (1-t)a + t b` and :math:`w(t) = |p'(t)|/|p(t) - v|^4`:
+    :math:`\delta_{00} = \int_0^1 w (1-t)^2`, :math:`\delta_{01} = \int_0^1 w (1-t) t`,
+    :math:`\delta_{11} = \int_0^1 w t^2`.
+
+    Parameters
+    ----------
+    v : (m, 2) float64 ndarray
+        Evaluation points.
+    a, b : (k, 2) float64 ndarray
+        Segment end points (``a != b``).
+
+    Returns
+    -------
+    delta : (m, k, 3) float64 ndarray
+        ``delta00, delta01, delta11``; 0 where ``v`` lies on the segment.
+    on_segment : (m, k) bool ndarray
+        True where ``v`` lies on the closed segment (the integrals diverge).
+    t : (m, k) float64 ndarray
+        Parameter of ``v`` on the segment where ``on_segment``, else 0.
+    """
+    v, a, b = (np.ascontiguousarray(x, np.float64) for x in (v, a, b))
+    out = np.empty((v.shape[0], a.shape[0], 3))
+    on = np.empty((v.shape[0], a.shape[0]), np.bool_)
+    t = np.empty((v.shape[0], a.shape[0]))
+    _segment_weights_kernel(v, a, b, out, on, t)
+    return out, on, t
+
+
+# --- one evaluation point ------------------------------------------------------------------
+
+
+@numba.njit(cache=True)
+def _node(vx, vy, P, n_pts, alpha, omega, u):
+    """Fill omega (K,) and u (K, 2) at v; return (snapped, px*, py*, dx, dy).
+
+    ``P`` holds the n_pts point handles, then the segment ends a_0, b_0, a_1, b_1, ...
+    When v is on a handle, omega holds the interpolation weights of the target
+    (one-hot, or 1 - t, t on a segment), u is 0 and snapped is True.
+    """
+    K = P.shape[0]
+    nseg = (K - n_pts) // 2
+    for k in range(n_pts):
+        dx = P[k, 0] - vx
+        dy = P[k, 1] - vy
+        r2 = dx * dx + dy * dy
+        if r2 <= _SNAP2:
+            for kk in range(K):
+                omega[kk] = 0.0
+                u[kk, 0] = 0.0
+                u[kk, 1] = 0.0
+            omega[k] = 1.0
+            return True, P[k, 0], P[k, 1], 0.0, 0.0
+        if alpha == 1.0:
+            w = 1.0 / r2
+        elif alpha == 2.0:
+            w = 1.0 / (r2 * r2)
+        else:
+            w = r2 ** (-alpha)
+        omega[k] = w
+    for j in range(nseg):
+        ka = n_pts + 2 * j
+        d00, d01, d11, on, t = _segment_deltas(vx, vy, P[ka, 0], P[ka, 1], P[ka + 1, 0], P[ka + 1, 1])
+        if on:
+            for kk in range(K):
+                omega[kk] = 0.0
+                u[kk, 0] = 0.0
+                u[kk, 1] = 0.0
+            omega[ka] = 1.0 - t
+            omega[ka + 1] = t
+            return (True, (1.0 - t) * P[ka, 0] + t * P[ka + 1, 0], (1.0 - t) * P[ka, 1] + t * P[ka + 1, 1],
+                    0.0, 0.0)
+        # keep the three deltas in u for now: u[ka] = (d00, d01), u[ka+1] = (d11, -)
+        omega[ka] = d00 + d01
+        omega[ka + 1] = d01 + d11
+        u[ka, 0] = d00
+        u[ka, 1] = d01
+        u[ka + 1, 0] = d11
+    total = 0.0
+    sx = 0.0
+    sy = 0.0
+    for k in range(K):
+        total += omega[k]
+        sx += omega[k] * P[k, 0]
+        sy += omega[k] * P[k, 1]
+    inv = 1.0 / total
+    psx = sx * inv
+    psy = sy * inv
+    for k in range(n_pts):
+        w = omega[k]
+        u[k, 0] = w * (P[k, 0] - psx)
+        u[k, 1] = w * (P[k, 1] - psy)
+        omega[k] = w * inv
+    for j in range(nseg):
+        ka = n_pts + 2 * j
+        d00 = u[ka, 0]
+        d01 = u[ka, 1]
+        d11 = u[ka + 1, 0]
+        hax = P[ka, 0] - psx
+        hay = P[ka, 1] - psy
+        hbx = P[ka + 1, 0] - psx
+        hby = P[ka + 1, 1] - psy
+        u[ka, 0] = d00 * hax + d01 * hbx
+        u[ka, 1] = d00 * hay + d01 * hby
+        u[ka + 1, 0] = d01 * hax + d11 * hbx
+        u[ka + 1, 1] = d01 * hay + d11 * hby
+        omega[ka] *= inv
+        omega[ka + 1] *= inv
+    return False, psx, psy, vx - psx, vy - psy
+
+
+@numba.njit(cache=True)
+def _coefficients(P, psx, psy, dx, dy, u, method, a_out, c_out):
+    """Per-control-point coefficients at one point (not on a handle).
+
+    affine: a_out[k] = d M^-1 u_k (real), returns True. similarity: c_out[k] =
+    conj(u_k) d / mu_s; rigid: c_out[k] = conj(u_k) d; both return False. Where the
+    affine M is singular, c_out holds the similarity coefficients and False is returned.
+    """
+    K = P.shape[0]
+    m00 = 0.0
+    m01 = 0.0
+    m11 = 0.0
+    mu = 0.0
+    for k in range(K):
+        hx = P[k, 0] - psx
+        hy = P[k, 1] - psy
+        m00 += u[k, 0] * hx
+        m01 += 0.5 * (u[k, 0] * hy + u[k, 1] * hx)
+        m11 += u[k, 1] * hy
+    mu = m00 + m11
+    if method == 0:
+        det = m00 * m11 - m01 * m01
+        if det > 1e-13 * mu * mu and mu > 0.0:
+            # row vector d times M^-1 (M symmetric)
+            ex = (dx * m11 - dy * m01) / det
+            ey = (-dx * m01 + dy * m00) / det
+            for k in range(K):
+                a_out[k] = ex * u[k, 0] + ey * u[k, 1]
+            return True
+    if method == 2:
+        scale = 1.0
+    else:
+        scale = 1.0 / mu if mu > 0.0 else 0.0
+    for k in range(K):
+        # conj(u) * d
+        c_out[k, 0] = (u[k, 0] * dx + u[k, 1] * dy) * scale
+        c_out[k, 1] = (u[k, 0] * dy - u[k, 1] * dx) * scale
+    return False
+
+
+# --- blocks of evaluation points ------------------------------------------------------------
+#
+# The loops below run over a block of B evaluation points in the innermost position,
+# so that LLVM vectorises them without reassociating any sum (no fastmath): results are
+# the same as the scalar path of _node/_coefficients up to rounding. Points that need a
+# limit (on a handle, singular affine moment matrix, non-finite sums) are redone with
+# the scalar path.
+
+_B = 64
+#: Reassociation and contraction only: NaN/inf semantics (isfinite) are kept.
+_FAST = {"reassoc", "contract", "nsz", "arcp"}
+_TINY = 1e-300
+
+
+@numba.njit(cache=True)
+def _scalar_column(vx, vy, P, n_pts, alpha, method, omega, u, a, cc, CR, CI, OM, DN, j, jo):
+    """The coefficients of one point by the scalar path, written to column j (jo for OM)."""
+    K = P.shape[0]
+    snapped, psx, psy, dx, dy = _node(vx, vy, P, n_pts, alpha, omega, u)
+    if method == 2:
+        for k in range(K):
+            OM[k, jo] = omega[k]
+    if snapped:
+        DN[j] = 0.0
+        for k in range(K):
+            CR[k, j] = omega[k] if method != 2 else 0.0
+            CI[k, j] = 0.0
+        return False
+    DN[j] = math.sqrt(dx * dx + dy * dy)
+    if _coefficients(P, psx, psy, dx, dy, u, method, a, cc):
+        for k in range(K):
+            CR[k, j] = a[k] + omega[k]
+            CI[k, j] = 0.0
+        return False
+    for k in range(K):
+        CR[k, j] = cc[k, 0] + (omega[k] if method != 2 else 0.0)
+        CI[k, j] = cc[k, 1]
+    return method == 0  # affine fell back to similarity
+
+
+@numba.njit(cache=True)
+def _block_coefficients(V, i0, nb, P, n_pts, alpha, method, CR, CI, OM, DN, j0, jo, U0, U1, R, fix,
+                        omega, u, a, cc):
+    """Coefficients of points V[i0:i0+nb] into columns j0.. of CR, CI, DN and jo.. of OM.
+
+    CR + i CI per control point and point: affine A_k + omega_k, similarity
+    c_k / mu + omega_k, rigid c_k (then OM = omega and DN = |d|). U0, U1 (K, B) and
+    R (8, B) are scratch; fix (B,) is set where the scalar path was used. Returns the
+    number of affine points that fell back to similarity.
+    """
+    K = P.shape[0]
+    nseg = (K - n_pts) // 2
+    tot = R[0]
+    sx = R[1]
+    sy = R[2]
+    minr2 = R[3]
+    m00 = R[4]
+    m01 = R[5]
+    m11 = R[6]
+    dd = R[7]
+    for b in range(nb):
+        tot[b] = 0.0
+        sx[b] = 0.0
+        sy[b] = 0.0
+        minr2[b] = np.inf
+        m00[b] = 0.0
+        m01[b] = 0.0
+        m11[b] = 0.0
+        fix[b] = False
+    # raw weights of point handles
+    for k in range(n_pts):
+        px = P[k, 0]
+        py = P[k, 1]
+        if alpha == 1.0:
+            for b in range(nb):
+                ex = px - V[i0 + b, 0]
+                ey = py - V[i0 + b, 1]
+                r2 = ex * ex + ey * ey
+                minr2[b] = min(minr2[b], r2)
+                U0[k, b] = 1.0 / max(r2, _TINY)
+        elif alpha == 2.0:
+            for b in range(nb):
+                ex = px - V[i0 + b, 0]
+                ey = py - V[i0 + b, 1]
+                r2 = ex * ex + ey * ey
+                minr2[b] = min(minr2[b], r2)
+                r2 = max(r2, _TINY)
+                U0[k, b] = 1.0 / (r2 * r2)
+        else:
+            for b in range(nb):
+                ex = px - V[i0 + b, 0]
+                ey = py - V[i0 + b, 1]
+                r2 = ex * ex + ey * ey
+                minr2[b] = min(minr2[b], r2)
+                U0[k, b] = max(r2, _TINY) ** (-alpha)
+    # segment integrals: U0[ka] = d00, U1[ka] = d01, U0[ka+1] = d11
+    for j in range(nseg):
+        ka = n_pts + 2 * j
+        for b in range(nb):
+            d00, d01, d11, on, t = _segment_deltas(V[i0 + b, 0], V[i0 + b, 1], P[ka, 0], P[ka, 1],
+                                                   P[ka + 1, 0], P[ka + 1, 1])
+            if on:
+                fix[b] = True
+            U0[ka, b] = d00
+            U1[ka, b] = d01
+            U0[ka + 1, b] = d11
+    # centroid weights and p*
+    for k in range(n_pts):
+        px = P[k, 0]
+        py = P[k, 1]
+        for b in range(nb):
+            w = U0[k, b]
+            tot[b] += w
+            sx[b] += w * px
+            sy[b] += w * py
+    for j in range(nseg):
+        ka = n_pts + 2 * j
+        ax = P[ka, 0]
+        ay = P[ka, 1]
+        bx = P[ka + 1, 0]
+        by = P[ka + 1, 1]
+        for b in range(nb):
+            wa = U0[ka, b] + U1[ka, b]
+            wb = U1[ka, b] + U0[ka + 1, b]
+            tot[b] += wa + wb
+            sx[b] += wa * ax + wb * bx
+            sy[b] += wa * ay + wb * by
+    # tot -> 1/tot, sx, sy -> p*, dd -> |d|; flag what needs the scalar path
+    for b in range(nb):
+        inv = 1.0 / tot[b]
+        psx = sx[b] * inv
+        psy = sy[b] * inv
+        if minr2[b] <= _SNAP2 or not (math.isfinite(inv) and inv > 0.0 and math.isfinite(psx)
+                                      and math.isfinite(psy)):
+            fix[b] = True
+        tot[b] = inv
+        sx[b] = psx
+        sy[b] = psy
+        ex = V[i0 + b, 0] - psx
+        ey = V[i0 + b, 1] - psy
+        dd[b] = math.sqrt(ex * ex + ey * ey)
+    # u_k, moments, normalised omega (kept in OM; for affine/similarity OM is scratch)
+    for k in range(n_pts):
+        px = P[k, 0]
+        py = P[k, 1]
+        for b in range(nb):
+            w = U0[k, b]
+            hx = px - sx[b]
+            hy = py - sy[b]
+            u0 = w * hx
+            u1 = w * hy
+            U0[k, b] = u0
+            U1[k, b] = u1
+            m00[b] += u0 * hx
+            m01[b] += 0.5 * (u0 * hy + u1 * hx)
+            m11[b] += u1 * hy
+            OM[k, jo + b] = w * tot[b]
+    for j in range(nseg):
+        ka = n_pts + 2 * j
+        ax = P[ka, 0]
+        ay = P[ka, 1]
+        bx = P[ka + 1, 0]
+        by = P[ka + 1, 1]
+        for b in range(nb):
+            d00 = U0[ka, b]
+            d01 = U1[ka, b]
+            d11 = U0[ka + 1, b]
+            hax = ax - sx[b]
+            hay = ay - sy[b]
+            hbx = bx - sx[b]
+            hby = by - sy[b]
+            ua0 = d00 * hax + d01 * hbx
+            ua1 = d00 * hay + d01 * hby
+            ub0 = d01 * hax + d11 * hbx
+            ub1 = d01 * hay + d11 * hby
+            U0[ka, b] = ua0
+            U1[ka, b] = ua1
+            U0[ka + 1, b] = ub0
+            U1[ka + 1, b] = ub1
+            m00[b] += ua0 * hax + ub0 * hbx
+            m01[b] += 0.5 * (ua0 * hay + ua1 * hax + ub0 * hby + ub1 * hbx)
+            m11[b] += ua1 * hay + ub1 * hby
+            OM[ka, jo + b] = (d00 + d01) * tot[b]
+            OM[ka + 1, jo + b] = (d01 + d11) * tot[b]
+    # per-point factors: affine (ex, ey) = d M^-1 in (m00, m01); similarity 1/mu in m00
+    for b in range(nb):
+        dx = V[i0 + b, 0] - sx[b]
+        dy = V[i0 + b, 1] - sy[b]
+        mu = m00[b] + m11[b]
+        if method == 0:
+            det = m00[b] * m11[b] - m01[b] * m01[b]
+            if not (det > 1e-13 * mu * mu and mu > 0.0):
+                fix[b] = True
+                det = 1.0
+            ex = (dx * m11[b] - dy * m01[b]) / det
+            ey = (-dx * m01[b] + dy * m00[b]) / det
+            m00[b] = ex
+            m01[b] = ey
+        elif method == 1:
+            if not mu > 0.0:
+                fix[b] = True
+                mu = 1.0
+            m00[b] = 1.0 / mu
+        m11[b] = dx
+        minr2[b] = dy
+    if method == 0:
+        for k in range(K):
+            for b in range(nb):
+                CR[k, j0 + b] = m00[b] * U0[k, b] + m01[b] * U1[k, b] + OM[k, jo + b]
+                CI[k, j0 + b] = 0.0
+    elif method == 1:
+        for k in range(K):
+            for b in range(nb):
+                dx = m11[b]
+                dy = minr2[b]
+                CR[k, j0 + b] = (U0[k, b] * dx + U1[k, b] * dy) * m00[b] + OM[k, jo + b]
+                CI[k, j0 + b] = (U0[k, b] * dy - U1[k, b] * dx) * m00[b]
+    else:
+        for k in range(K):
+            for b in range(nb):
+                dx = m11[b]
+                dy = minr2[b]
+                CR[k, j0 + b] = U0[k, b] * dx + U1[k, b] * dy
+                CI[k, j0 + b] = U0[k, b] * dy - U1[k, b] * dx
+    for b in range(nb):
+        DN[j0 + b] = dd[b]
+    fallback = 0
+    for b in range(nb):
+        if fix[b]:
+            if _scalar_column(V[i0 + b, 0], V[i0 + b, 1], P, n_pts, alpha, method, omega, u, a, cc,
+                              CR, CI, OM, DN, j0 + b, jo + b):
+                fallback += 1
+    return fallback
+
+
+@numba.njit(cache=True, fastmath=_FAST)
+def _block_apply(CR, CI, OM, DN, j0, jo, nb, Q, method, out, i0, fx, fy, gx, gy):
+    """f at points i0..i0+nb from the coefficient columns j0.. (OM: jo..); fx.. are (B,) scratch."""
+    K = CR.shape[0]
+    for b in range(nb):
+        fx[b] = 0.0
+        fy[b] = 0.0
+        gx[b] = 0.0
+        gy[b] = 0.0
+    for k in range(K):
+        qx = Q[k, 0]
+        qy = Q[k, 1]
+        for b in range(nb):
+            cr = CR[k, j0 + b]
+            ci = CI[k, j0 + b]
+            fx[b] += qx * cr - qy * ci
+            fy[b] += qx * ci + qy * cr
+    if method == 2:
+        for k in range(K):
+            qx = Q[k, 0]
+            qy = Q[k, 1]
+            for b in range(nb):
+                w = OM[k, jo + b]
+                gx[b] += w * qx
+                gy[b] += w * qy
+        for b in range(nb):
+            nf = math.sqrt(fx[b] * fx[b] + fy[b] * fy[b])
+            nd = DN[j0 + b]
+            if nf > 0.0 and nd > 0.0 and math.isfinite(nf):
+                s = nd / nf
+                out[i0 + b, 0] = fx[b] * s + gx[b]
+                out[i0 + b, 1] = fy[b] * s + gy[b]
+            else:
+                out[i0 + b, 0] = gx[b]
+                out[i0 + b, 1] = gy[b]
+    else:
+        for b in range(nb):
+            out[i0 + b, 0] = fx[b]
+            out[i0 + b, 1] = fy[b]
+
+
+@numba.njit(parallel=True, cache=True)
+def _deform_kernel(V, P, Q, n_pts, method, alpha, nchunks, out):
+    m = V.shape[0]
+    K = P.shape[0]
+    nblocks = (m + _B - 1) // _B
+    for c in numba.prange(nchunks):
+        CR = np.empty((K, _B))
+        CI = np.empty((K, _B))
+        OM = np.empty((K, _B))
+        DN = np.empty(_B)
+        U0 = np.empty((K, _B))
+        U1 = np.empty((K, _B))
+        R = np.empty((8, _B))
+        fix = np.empty(_B, np.bool_)
+        omega = np.empty(K)
+        u = np.empty((K, 2))
+        a = np.empty(K)
+        cc = np.empty((K, 2))
+        for blk in range(c * nblocks // nchunks, (c + 1) * nblocks // nchunks):
+            i0 = blk * _B
+            nb = min(_B, m - i0)
+            _block_coefficients(V, i0, nb, P, n_pts, alpha, method, CR, CI, OM, DN, 0, 0, U0, U1, R, fix,
+                                omega, u, a, cc)
+            _block_apply(CR, CI, OM, DN, 0, 0, nb, Q, method, out, i0, R[0], R[1], R[2], R[3])
+
+
+def _nchunks(m: int) -> int:
+    """Work units of the parallel loops (each allocates its scratch once)."""
+    return max(1, min((m + _B - 1) // _B, 8 * numba.get_num_threads()))
+
+
+def control_points(points: FloatArray, segments: FloatArray | None) -> FloatArray:
+    """Stack point handles (n, 2) and segment ends (k, 2, 2) into (n + 2k, 2) control points."""
+    points = np.asarray(points, np.float64).reshape(-1, 2)
+    if segments is None or len(segments) == 0:
+        return np.ascontiguousarray(points)
+    return np.ascontiguousarray(np.vstack([points, np.asarray(segments, np.float64).reshape(-1, 2)]))
+
+
+def deform(v: FloatArray, p: FloatArray, q: FloatArray, *, method: str = "rigid", alpha: float = 1.0,
+           p_segments: FloatArray | None = None, q_segments: FloatArray | None = None) -> FloatArray:
+    """Evaluate the MLS map f at points, in one pass (no precomputation kept).
+
+    Parameters
+    ----------
+    v : (m, 2) float64 ndarray
+        Evaluation points.
+    p, q : (n, 2) float64 ndarray
+        Source and target point handles.
+    method : {'affine', 'similarity', 'rigid'}
+    alpha : float
+        Weight exponent of the point handles, ``w = |p - v|^(-2 alpha)``.
+    p_segments, q_segments : (k, 2, 2) float64 ndarray, optional
+        Source and target line-segment handles ``[[ax, ay], [bx, by]]`` (weight exponent 2).
+
+    Returns
+    -------
+    f : (m, 2) float64 ndarray
+
+    Notes
+    -----
+    No validation: :func:`mlspipe.warp.check_handles` is the public entry point's check.
+    """
+    P = control_points(p, p_segments)
+    Q = control_points(q, q_segments)
+    V = np.ascontiguousarray(v, np.float64)
+    out = np.empty((V.shape[0], 2))
+    if V.shape[0]:
+        _deform_kernel(V, P, Q, np.asarray(p).reshape(-1, 2).shape[0], _CODE[method], float(alpha),
+                       _nchunks(V.shape[0]), out)
+    return out
+
+
+# --- precomputation -------------------------------------------------------------------------
+
+
+@numba.njit(parallel=True, cache=True)
+def _precompute_kernel(V, P, n_pts, method, alpha, nchunks, CR, CI, OM, DN):
+    m = V.shape[0]
+    K = P.shape[0]
+    nblocks = (m + _B - 1) // _B
+    fallback = 0
+    for c in numba.prange(nchunks):
+        OMs = np.empty((K, _B))
+        U0 = np.empty((K, _B))
+        U1 = np.empty((K, _B))
+        R = np.empty((8, _B))
+        fix = np.empty(_B, np.bool_)
+        omega = np.empty(K)
+        u = np.empty((K, 2))
+        a = np.empty(K)
+        cc = np.empty((K, 2))
+        for blk in range(c * nblocks // nchunks, (c + 1) * nblocks // nchunks):
+            i0 = blk * _B
+            nb = min(_B, m - i0)
+            if method == 2:
+                fallback += _block_coefficients(V, i0, nb, P, n_pts, alpha, method, CR, CI, OM, DN, i0, i0,
+                                                U0, U1, R, fix, omega, u, a, cc)
+            else:
+                fallback += _block_coefficients(V, i0, nb, P, n_pts, alpha, method, CR, CI, OMs, DN, i0, 0,
+                                                U0, U1, R, fix, omega, u, a, cc)
+    return fallback
+
+
+@numba.njit(parallel=True, cache=True, fastmath=_FAST)
+def _apply_kernel(CR, CI, OM, DN, Q, method, nchunks, out):
+    m = CR.shape[1]
+    nblocks = (m + _B - 1) // _B
+    for c in numba.prange(nchunks):
+        R = np.empty((4, _B))
+        for blk in range(c * nblocks // nchunks, (c + 1) * nblocks // nchunks):
+            i0 = blk * _B
+            nb = min(_B, m - i0)
+            _block_apply(CR, CI, OM, DN, i0, i0, nb, Q, method, out, i0, R[0], R[1], R[2], R[3])
+
+
+class MLSCoefficients:
+    """Everything of the MLS map that does not depend on the targets, at fixed points.
+
+    Built once from the source handles and the evaluation points (the paper's
+    precomputation); :meth:`apply` then costs one weighted sum per point and handle.
+
+    Parameters
+    ----------
+    v : (m, 2) float64 ndarray
+        Evaluation points (pixels or grid nodes).
+    p : (n, 2) float64 ndarray
+        Source point handles.
+    method : {'affine', 'similarity', 'rigid'}
+    alpha : float
+        Weight exponent of the point handles.
+    p_segments : (k, 2, 2) float64 ndarray, optional
+        Source segment handles.
+
+    Attributes
+    ----------
+    real, imag : (K, m) float64 ndarray
+        Complex coefficient per control point (``K = n + 2k``: the point handles, then
+        the ends of each segment) and evaluation point: ``f = sum_k coef_k q_k``
+        (complex product) for affine (real coefficients) and similarity, ``vec f`` for rigid.
+    omega : (K, m) float64 ndarray or None
+        Centroid weights (rigid only).
+    dnorm : (m,) float64 ndarray
+        ``|v - p*|``.
+    n_fallback : int
+        Affine only: points where the moment matrix is singular and similarity is used.
+    """
+
+    def __init__(self, v: FloatArray, p: FloatArray, *, method: str, alpha: float = 1.0,
+                 p_segments: FloatArray | None = None):
+        self.method = method
+        self.n_points = np.asarray(p).reshape(-1, 2).shape[0]
+        P = control_points(p, p_segments)
+        V = np.ascontiguousarray(v, np.float64)
+        m, K = V.shape[0], P.shape[0]
+        code = _CODE[method]
+        self.real = np.empty((K, m))
+        self.imag = np.empty((K, m))
+        self.omega = np.empty((K, m)) if code == 2 else None
+        self.dnorm = np.empty(m)
+        self.n_fallback = 0
+        if m:
+            self.n_fallback = int(_precompute_kernel(V, P, self.n_points, code, float(alpha), _nchunks(m),
+                                                     self.real, self.imag,
+                                                     self.omega if code == 2 else np.empty((K, 1)), self.dnorm))
+        self._code = code
+
+    @property
+    def nbytes(self) -> int:
+        """Memory held by the coefficients."""
+        return self.real.nbytes + self.imag.nbytes + (0 if self.omega is None else self.omega.nbytes) \
+            + self.dnorm.nbytes
+
+    def apply(self, q: FloatArray, q_segments: FloatArray | None = None) -> FloatArray:
+        """f at the points for target handles ``q`` (and ``q_segments``): (m, 2) float64."""
+        Q = control_points(q, q_segments)
+        m = self.real.shape[1]
+        out = np.empty((m, 2))
+        omega = self.omega if self.omega is not None else np.empty((Q.shape[0], 1))
+        if m:
+            _apply_kernel(self.real, self.imag, omega, self.dnorm, Q, self._code, _nchunks(m), out)
+        return out

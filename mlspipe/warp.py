@@ -1,0 +1,763 @@
+r"""MLS image deformation (Schaefer, McPhail, Warren 2006) through ``cv2.remap``.
+
+The MLS map :math:`f` (:mod:`mlspipe.kernels.deform`) takes the source image plane to
+the deformed one: source handles :math:`p` go to targets :math:`q`. ``cv2.remap``
+needs the *backward* map :math:`g` with ``dst(x) = src(g(x))``. Two inversions:
+
+``exact`` (default)
+    the paper's own result: :math:`f` is evaluated on a grid of source nodes (step
+    ``grid`` pixels, 1 = every pixel, with one cell of margin around the image), each
+    cell is split into two triangles, and the deformed triangles are rasterised into the
+    output; barycentric coordinates give the source position of every output pixel
+    they cover, so :math:`g` is the exact inverse of the piecewise-linear interpolant of
+    :math:`f`. Where the deformed grid folds over itself, a pixel covered by several
+    triangles takes its source from the first (lowest index, i.e. row-major source
+    order) triangle that keeps its orientation, or, if all of them are flipped, the
+    first flipped one; a pixel on a shared edge belongs to exactly one triangle (top-left
+    rule), so coverage counts are exact. Pixels that no triangle covers are filled.
+``swap``
+    the common shortcut: solve MLS from :math:`q` to :math:`p` and evaluate it at the
+    output pixels (on a grid of step ``grid``, upsampled bilinearly). It interpolates
+    the handles but is a different deformation from the paper's.
+
+:class:`MLSDeformation` is the forward map, estimated once from the source handles at
+fixed points; :class:`ImageWarper` precomputes it on the grid of one image size and
+turns any set of target handles into a backward map or a warped image.
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+from dataclasses import dataclass
+from typing import Sequence
+
+import numba
+import numpy as np
+
+from ._optional import require
+from ._typing import ArrayLike, BoolArray, FloatArray
+from ._validate import as_points
+from .kernels import deform as _deform
+
+__all__ = ["METHODS", "INVERSES", "INTERPOLATIONS", "BORDERS", "MLSDeformation", "BackwardMap", "ImageWarper",
+           "check_handles", "warp_image", "remap", "exact_inverse", "parse_fill"]
+
+log = logging.getLogger(__name__)
+
+METHODS = _deform.METHODS
+#: Inversions of the forward map.
+INVERSES = ("exact", "swap")
+#: Interpolation names accepted by :func:`remap` (OpenCV flags resolved lazily).
+INTERPOLATIONS = ("nearest", "linear", "cubic", "lanczos")
+#: Border modes accepted by :func:`remap`.
+BORDERS = ("constant", "replicate", "reflect", "reflect101", "wrap")
+#: Largest weight exponent accepted (beyond it the weights under/overflow float64).
+MAX_ALPHA = 10.0
+#: OpenCV's remap needs image sides below this.
+_MAX_SIDE = 32767
+
+
+# --- validation ---------------------------------------------------------------------------
+
+
+def _as_segments(value, name: str) -> FloatArray:
+    arr = np.asarray(value, dtype=np.float64)
+    if arr.size == 0:
+        return np.zeros((0, 2, 2))
+    if arr.ndim != 3 or arr.shape[1:] != (2, 2):
+        raise ValueError(f"{name} must have shape (k, 2, 2) (k segments [[ax, ay], [bx, by]]), got {arr.shape}")
+    if not np.isfinite(arr).all():
+        bad = int(np.flatnonzero(~np.isfinite(arr).reshape(len(arr), -1).all(axis=1))[0])
+        raise ValueError(f"{name} must be finite; segment {bad} is {arr[bad].tolist()}")
+    return np.ascontiguousarray(arr)
+
+
+def _as_handles(value, name: str) -> FloatArray:
+    if value is None:
+        return np.zeros((0, 2))
+    arr = np.asarray(value, dtype=np.float64)
+    if arr.size == 0:
+        return np.zeros((0, 2))
+    return as_points(arr, name, dims=(2,))
+
+
+def check_handles(source: ArrayLike | None, target: ArrayLike | None = None, *,
+                  segments: ArrayLike | None = None, target_segments: ArrayLike | None = None,
+                  method: str = "rigid") -> tuple[FloatArray, FloatArray | None, FloatArray, FloatArray | None]:
+    """Validate MLS handles; return them as float64 arrays.
+
+    Parameters
+    ----------
+    source : (n, 2) array_like or None
+        Source point handles, (x, y) in pixels.
+    target : (n, 2) array_like, optional
+        Target point handles (same number).
+    segments, target_segments : (k, 2, 2) array_like, optional
+        Source and target line-segment handles.
+    method : {'affine', 'similarity', 'rigid'}
+
+    Returns
+    -------
+    source, target, segments, target_segments : ndarray
+        ``target`` and ``target_segments`` are None when not given.
+
+    Raises
+    ------
+    ValueError
+        Wrong shapes, non-finite values, mismatched counts, duplicate source handles, a
+        point handle on a segment handle, a zero-length segment, too few handles (similarity
+        and rigid need 2 distinct control points, affine 3 not on one line) or collinear
+        handles for affine. The message names the argument.
+    """
+    if method not in METHODS:
+        raise ValueError(f"method must be one of {', '.join(METHODS)}, got {method!r}")
+    p = _as_handles(source, "source")
+    s = _as_segments(segments, "segments") if segments is not None else np.zeros((0, 2, 2))
+    q = None if target is None else _as_handles(target, "target")
+    t = None
+    if target_segments is not None or (target is not None and len(s)):
+        t = _as_segments(target_segments if target_segments is not None else [], "target_segments")
+    if q is not None and q.shape != p.shape:
+        raise ValueError(f"target must have the shape of source, {p.shape}, got {q.shape}")
+    if t is not None and t.shape != s.shape:
+        raise ValueError(f"target_segments must have the shape of segments, {s.shape}, got {t.shape}")
+    if len(p) + len(s) == 0:
+        raise ValueError("source: no handles (give point handles, segments, or both)")
+    # duplicates among point handles
+    if len(p) > 1:
+        order = np.lexsort((p[:, 1], p[:, 0]))
+        same = np.flatnonzero(np.all(p[order[1:]] == p[order[:-1]], axis=1))
+        if same.size:
+            i, j = sorted((int(order[same[0]]), int(order[same[0] + 1])))
+            raise ValueError(f"source handles {i} and {j} coincide at {p[i].tolist()} (each source position "
+                             f"may carry one handle)")
+    if len(s):
+        length = np.linalg.norm(s[:, 1] - s[:, 0], axis=1)
+        zero = np.flatnonzero(length == 0)
+        if zero.size:
+            raise ValueError(f"segments: segment {zero[0]} has zero length (both ends at {s[zero[0], 0].tolist()})")
+        if len(p):
+            _, on, _ = _deform.segment_weights(p, s[:, 0], s[:, 1])
+            if on.any():
+                i, j = (int(x[0]) for x in np.nonzero(on))
+                raise ValueError(f"source handle {i} at {p[i].tolist()} lies on segment {j}")
+    ctrl = _deform.control_points(p, s)
+    centred = ctrl - ctrl.mean(axis=0)
+    sv = np.linalg.svd(centred, compute_uv=False) if len(ctrl) > 1 else np.zeros(2)
+    scale = max(float(np.abs(ctrl).max()), 1.0)
+    distinct = len(np.unique(ctrl, axis=0))
+    if method == "affine":
+        if distinct < 3:
+            raise ValueError(f"source: affine MLS needs at least 3 handles not on one line, got {distinct} distinct "
+                             f"control point(s)")
+        if sv[1] <= 1e-9 * max(sv[0], 1e-300) or sv[1] <= 1e-12 * scale:
+            raise ValueError(f"source: the {distinct} handles are collinear; affine MLS needs at least 3 handles "
+                             f"not on one line (use similarity or rigid, or add a handle off the line)")
+    elif distinct < 2:
+        raise ValueError(f"source: {method} MLS needs at least 2 distinct handles, got {distinct}")
+    return p, q, s, t
+
+
+def _check_alpha(alpha: float) -> float:
+    a = float(alpha)
+    if not (np.isfinite(a) and 0 < a <= MAX_ALPHA):
+        raise ValueError(f"alpha must be a number in (0, {MAX_ALPHA:g}], got {alpha!r}")
+    return a
+
+
+def _check_step(grid: int) -> int:
+    if isinstance(grid, (bool, np.bool_)) or int(grid) != grid or int(grid) < 1:
+        raise ValueError(f"grid must be an integer >= 1 (the node spacing in pixels), got {grid!r}")
+    return int(grid)
+
+
+# --- forward map ----------------------------------------------------------------------------
+
+
+class MLSDeformation:
+    """The forward MLS map of fixed source handles, precomputed at fixed points.
+
+    Parameters
+    ----------
+    source : (n, 2) array_like
+        Source point handles, (x, y) pixel coordinates, sub-pixel floats allowed.
+    points : (m, 2) array_like
+        Where the map is evaluated (pixel centres, grid nodes, anything).
+    method : {'affine', 'similarity', 'rigid'}, optional
+        Default 'rigid'.
+    alpha : float, optional
+        Weight exponent of point handles, ``w = 1/|p - v|^(2 alpha)`` (default 1).
+    segments : (k, 2, 2) array_like, optional
+        Source line-segment handles; their weights are the paper's §3 integrals (alpha = 2).
+
+    Examples
+    --------
+    >>> f = MLSDeformation(p, nodes, method="rigid")   # doctest: +SKIP
+    >>> moved = f(q)                                     # doctest: +SKIP
+    """
+
+    def __init__(self, source: ArrayLike | None, points: ArrayLike, *, method: str = "rigid", alpha: float = 1.0,
+                 segments: ArrayLike | None = None):
+        p, _, s, _ = check_handles(source, segments=segments, method=method)
+        self.source = p
+        self.segments = s
+        self.method = method
+        self.alpha = _check_alpha(alpha)
+        self.points = as_points(points, "points", dims=(2,), min_rows=0) if np.size(points) else np.zeros((0, 2))
+        self._coef = _deform.MLSCoefficients(self.points, p, method=method, alpha=self.alpha,
+                                             p_segments=s if len(s) else None)
+
+    @classmethod
+    def from_estimate(cls, source: ArrayLike | None, points: ArrayLike, **kwargs) -> "MLSDeformation":
+        """Same as the constructor (scikit-image style name)."""
+        return cls(source, points, **kwargs)
+
+    @property
+    def nbytes(self) -> int:
+        """Memory held by the precomputed coefficients, in bytes."""
+        return self._coef.nbytes
+
+    def __call__(self, target: ArrayLike | None, *, target_segments: ArrayLike | None = None) -> FloatArray:
+        """Deformed positions ``f(points)`` for the target handles: (m, 2) float64."""
+        q = _as_handles(target, "target")
+        if q.shape != self.source.shape:
+            raise ValueError(f"target must have the shape of source, {self.source.shape}, got {q.shape}")
+        t = None
+        if len(self.segments):
+            if target_segments is None:
+                raise ValueError(f"target_segments must be given: the deformation has {len(self.segments)} segments")
+            t = _as_segments(target_segments, "target_segments")
+            if t.shape != self.segments.shape:
+                raise ValueError(f"target_segments must have shape {self.segments.shape}, got {t.shape}")
+        return self._coef.apply(q, t)
+
+
+def mls_transform(points: ArrayLike, source: ArrayLike | None, target: ArrayLike | None, *, method: str = "rigid",
+                  alpha: float = 1.0, segments: ArrayLike | None = None,
+                  target_segments: ArrayLike | None = None) -> FloatArray:
+    """Evaluate the MLS map once at points, without keeping a precomputation.
+
+    Parameters are those of :class:`MLSDeformation` and its call. Returns (m, 2) float64.
+    """
+    p, q, s, t = check_handles(source, target if target is not None else source, segments=segments,
+                               target_segments=target_segments, method=method)
+    v = as_points(points, "points", dims=(2,), min_rows=0)
+    return _deform.deform(v, p, q, method=method, alpha=_check_alpha(alpha),
+                          p_segments=s if len(s) else None, q_segments=t if len(s) else None)
+
+
+__all__.append("mls_transform")
+
+
+# --- exact inverse: rasterising the deformed grid ------------------------------------------------
+
+
+@numba.njit(cache=True, inline="always")
+def _edge_setup(FXf, FYf, n1, n2, o):
+    """Edge n1 -> n2 of a triangle of orientation o, in canonical form (lower node index first).
+
+    Returns (x1, y1, dx, dy, sign, tie): the triangle's oriented edge function times o is
+    sign * (dx (py - y1) - dy (px - x1)), computed with the same operations by both
+    triangles that share the edge (so both see the same value, bit for bit); on the
+    edge (value 0) the pixel belongs to the triangle for which sign * tie > 0, the side
+    reached by the perturbation (eps, eps^2) (the top-left rule).
+    """
+    if n1 < n2:
+        a = n1
+        b = n2
+        s = o
+    else:
+        a = n2
+        b = n1
+        s = -o
+    x1 = FXf[a]
+    y1 = FYf[a]
+    dx = FXf[b] - x1
+    dy = FYf[b] - y1
+    if dy != 0.0:
+        tie = 1.0 if dy < 0.0 else -1.0
+    else:
+        tie = 1.0 if dx > 0.0 else -1.0
+    return x1, y1, dx, dy, s, s * tie
+
+
+@numba.njit(parallel=True, cache=True)
+def _raster_kernel(FXf, FYf, nx, ny, x0, y0, step, row_lo, row_hi, nbands, map_x, map_y, count, flipped):
+    H, W = map_x.shape
+    for band in numba.prange(nbands):
+        r0 = band * H // nbands
+        r1 = (band + 1) * H // nbands
+        if r1 <= r0:
+            continue
+        for j in range(ny - 1):
+            if row_hi[j] < r0 or row_lo[j] > r1 - 1:
+                continue
+            for i in range(nx - 1):
+                n00 = j * nx + i
+                for tri in range(2):
+                    A = n00
+                    if tri == 0:
+                        B = n00 + 1
+                        C = n00 + nx + 1
+                    else:
+                        B = n00 + nx + 1
+                        C = n00 + nx
+                    xa = FXf[A]
+                    ya = FYf[A]
+                    xb = FXf[B]
+                    yb = FYf[B]
+                    xc = FXf[C]
+                    yc = FYf[C]
+                    ylo = max(math.ceil(min(ya, yb, yc)), r0)
+                    yhi = min(math.floor(max(ya, yb, yc)), r1 - 1)
+                    if yhi < ylo:
+                        continue
+                    xlo = max(math.ceil(min(xa, xb, xc)), 0)
+                    xhi = min(math.floor(max(xa, xb, xc)), W - 1)
+                    if xhi < xlo:
+                        continue
+                    area2 = (xb - xa) * (yc - ya) - (yb - ya) * (xc - xa)
+                    if area2 == 0.0:
+                        continue
+                    o = 1.0 if area2 > 0.0 else -1.0
+                    tri_flipped = area2 < 0.0
+                    ax1, ay1, adx, ady, asg, atie = _edge_setup(FXf, FYf, A, B, o)
+                    bx1, by1, bdx, bdy, bsg, btie = _edge_setup(FXf, FYf, B, C, o)
+                    cx1, cy1, cdx, cdy, csg, ctie = _edge_setup(FXf, FYf, C, A, o)
+                    inv_area = 1.0 / abs(area2)
+                    # source positions of A, B, C
+                    sxa = x0 + step * (A % nx)
+                    sya = y0 + step * (A // nx)
+                    sxb = x0 + step * (B % nx)
+                    syb = y0 + step * (B // nx)
+                    sxc = x0 + step * (C % nx)
+                    syc = y0 + step * (C // nx)
+                    for py_i in range(int(ylo), int(yhi) + 1):
+                        py = float(py_i)
+                        ta = adx * (py - ay1)
+                        tb = bdx * (py - by1)
+                        tc = cdx * (py - cy1)
+                        for px_i in range(int(xlo), int(xhi) + 1):
+                            px = float(px_i)
+                            eab = asg * (ta - ady * (px - ax1))
+                            if not (eab > 0.0 or (eab == 0.0 and atie > 0.0)):
+                                continue
+                            ebc = bsg * (tb - bdy * (px - bx1))
+                            if not (ebc > 0.0 or (ebc == 0.0 and btie > 0.0)):
+                                continue
+                            eca = csg * (tc - cdy * (px - cx1))
+                            if not (eca > 0.0 or (eca == 0.0 and ctie > 0.0)):
+                                continue
+                            c = count[py_i, px_i]
+                            if c == 0 or (flipped[py_i, px_i] and not tri_flipped):
+                                # eab, ebc, eca are o times the oriented edge functions: >= 0 inside
+                                la = ebc * inv_area
+                                lb = eca * inv_area
+                                lc = 1.0 - la - lb
+                                map_x[py_i, px_i] = la * sxa + lb * sxb + lc * sxc
+                                map_y[py_i, px_i] = la * sya + lb * syb + lc * syc
+                                flipped[py_i, px_i] = tri_flipped
+                            if c < 65535:
+                                count[py_i, px_i] = c + 1
+
+
+def exact_inverse(fx: FloatArray, fy: FloatArray, shape: tuple[int, int], *, x0: float, y0: float,
+                  step: float) -> tuple[FloatArray, FloatArray, np.ndarray, BoolArray]:
+    """Invert a forward map sampled on a regular grid by rasterising its deformed triangles.
+
+    Parameters
+    ----------
+    fx, fy : (ny, nx) float64 ndarray
+        Deformed positions of the source nodes ``(x0 + i step, y0 + j step)``; must be finite.
+    shape : (H, W)
+        Output size; output pixel ``(r, c)`` sits at ``(x, y) = (c, r)``.
+    x0, y0, step : float
+        Source grid origin and spacing.
+
+    Returns
+    -------
+    map_x, map_y : (H, W) float32 ndarray
+        Source position of every covered output pixel (-1 where uncovered).
+    count : (H, W) uint16 ndarray
+        Number of deformed triangles covering each pixel (0 uncovered, 1 regular, more
+        in fold-overs); exact thanks to the top-left rule.
+    flipped : (H, W) bool ndarray
+        True where the chosen triangle is flipped (det J < 0).
+    """
+    fx = np.ascontiguousarray(fx, np.float64)
+    fy = np.ascontiguousarray(fy, np.float64)
+    if fx.shape != fy.shape or fx.ndim != 2 or min(fx.shape) < 2:
+        raise ValueError(f"fx and fy must be equal (ny, nx) arrays with ny, nx >= 2, got {fx.shape}, {fy.shape}")
+    if not (np.isfinite(fx).all() and np.isfinite(fy).all()):
+        raise ValueError("fx and fy must be finite")
+    H, W = (int(v) for v in shape)
+    ny, nx = fx.shape
+    lo = np.minimum(fy[:-1].min(axis=1), fy[1:].min(axis=1))
+    hi = np.maximum(fy[:-1].max(axis=1), fy[1:].max(axis=1))
+    map_x = np.full((H, W), -1.0, np.float32)
+    map_y = np.full((H, W), -1.0, np.float32)
+    count = np.zeros((H, W), np.uint16)
+    flipped = np.zeros((H, W), np.bool_)
+    nbands = max(1, min(H, 4 * numba.get_num_threads()))
+    _raster_kernel(fx.ravel(), fy.ravel(), nx, ny, float(x0), float(y0), float(step), lo, hi, nbands,
+                   map_x, map_y, count, flipped)
+    return map_x, map_y, count, flipped
+
+
+# --- swap: bilinear upsampling of a grid map -----------------------------------------------------
+
+
+@numba.njit(parallel=True, cache=True)
+def _upsample_kernel(gx, gy, step, map_x, map_y):
+    H, W = map_x.shape
+    ny, nx = gx.shape
+    inv = 1.0 / step
+    for r in numba.prange(H):
+        t = r * inv
+        j = min(int(t), ny - 2)
+        ty = t - j
+        for c in range(W):
+            s = c * inv
+            i = min(int(s), nx - 2)
+            tx = s - i
+            a = (1.0 - tx) * gx[j, i] + tx * gx[j, i + 1]
+            b = (1.0 - tx) * gx[j + 1, i] + tx * gx[j + 1, i + 1]
+            map_x[r, c] = (1.0 - ty) * a + ty * b
+            a = (1.0 - tx) * gy[j, i] + tx * gy[j, i + 1]
+            b = (1.0 - tx) * gy[j + 1, i] + tx * gy[j + 1, i + 1]
+            map_y[r, c] = (1.0 - ty) * a + ty * b
+
+
+def upsample(gx: FloatArray, gy: FloatArray, shape: tuple[int, int], step: int) -> tuple[FloatArray, FloatArray]:
+    """Bilinear interpolation of a map given at nodes ``(i step, j step)`` to every pixel.
+
+    The grid must reach the last pixel: ``(nx - 1) step >= W - 1`` and likewise in y.
+    Returns float32 ``(H, W)`` maps.
+    """
+    H, W = shape
+    ny, nx = gx.shape
+    if (nx - 1) * step < W - 1 or (ny - 1) * step < H - 1 or nx < 2 or ny < 2:
+        raise ValueError(f"a ({ny}, {nx}) grid of step {step} does not cover {shape}")
+    map_x = np.empty((H, W), np.float32)
+    map_y = np.empty((H, W), np.float32)
+    _upsample_kernel(np.ascontiguousarray(gx, np.float64), np.ascontiguousarray(gy, np.float64), float(step),
+                     map_x, map_y)
+    return map_x, map_y
+
+
+__all__.append("upsample")
+
+
+# --- backward maps ----------------------------------------------------------------------------
+
+
+@dataclass
+class BackwardMap:
+    """A backward map for ``cv2.remap``: ``dst[r, c] = src(map_y[r, c], map_x[r, c])``.
+
+    Attributes
+    ----------
+    map_x, map_y : (H, W) float32 ndarray
+        Source coordinates (x = column, y = row) of each output pixel.
+    count : (H, W) uint16 ndarray
+        Deformed triangles covering each pixel (``exact``); 1 everywhere for ``swap``.
+    flipped : (H, W) bool ndarray
+        True where the pixel's source triangle is flipped (``exact``).
+    """
+
+    map_x: np.ndarray
+    map_y: np.ndarray
+    count: np.ndarray
+    flipped: np.ndarray
+
+    @property
+    def covered(self) -> BoolArray:
+        """Pixels that have a source position."""
+        return self.count > 0
+
+    @property
+    def regular(self) -> BoolArray:
+        """Pixels covered exactly once by an unflipped triangle (away from fold-overs)."""
+        return (self.count == 1) & ~self.flipped
+
+
+def _axis(n: int, step: int, margin: int) -> FloatArray:
+    """Node coordinates from -margin*step to at least (n - 1) + margin*step."""
+    k = -(-(n - 1) // step) + 2 * margin  # cells
+    return -margin * step + step * np.arange(k + 1, dtype=np.float64)
+
+
+class ImageWarper:
+    """MLS warps of one image size: precompute once from the source handles, warp for any targets.
+
+    Parameters
+    ----------
+    shape : (H, W) or (H, W, C)
+        Image size (a trailing channel count is ignored).
+    source : (n, 2) array_like or None
+        Source point handles, (x, y) pixels; may lie outside the image.
+    method : {'affine', 'similarity', 'rigid'}, optional
+        Default 'rigid'.
+    alpha : float, optional
+        Weight exponent (default 1).
+    segments : (k, 2, 2) array_like, optional
+        Source line-segment handles.
+    grid : int, optional
+        Node spacing in pixels (default 1, every pixel).
+    inverse : {'exact', 'swap'}, optional
+        How the backward map is made (default 'exact', see the module docstring).
+        ``swap`` cannot precompute (its source handles are the targets).
+    """
+
+    def __init__(self, shape: Sequence[int], source: ArrayLike | None, *, method: str = "rigid",
+                 alpha: float = 1.0, segments: ArrayLike | None = None, grid: int = 1, inverse: str = "exact"):
+        if len(shape) < 2 or int(shape[0]) < 1 or int(shape[1]) < 1:
+            raise ValueError(f"shape must be (H, W) with H, W >= 1, got {tuple(shape)}")
+        self.shape = (int(shape[0]), int(shape[1]))
+        if max(self.shape) >= _MAX_SIDE:
+            raise ValueError(f"shape: OpenCV's remap needs sides below {_MAX_SIDE}, got {self.shape}")
+        if inverse not in INVERSES:
+            raise ValueError(f"inverse must be one of {', '.join(INVERSES)}, got {inverse!r}")
+        self.inverse = inverse
+        self.step = _check_step(grid)
+        self.method = method
+        self.alpha = _check_alpha(alpha)
+        p, _, s, _ = check_handles(source, segments=segments, method=method)
+        self.source, self.segments = p, s
+        H, W = self.shape
+        if inverse == "exact":
+            self.x = _axis(W, self.step, 1)
+            self.y = _axis(H, self.step, 1)
+        else:
+            self.x = _axis(W, self.step, 0)
+            self.y = _axis(H, self.step, 0)
+        nodes = np.stack(np.meshgrid(self.x, self.y), axis=-1).reshape(-1, 2)
+        self.nodes = nodes
+        self._forward = (MLSDeformation(p, nodes, method=method, alpha=self.alpha, segments=s)
+                         if inverse == "exact" else None)
+
+    def _targets(self, target, target_segments):
+        q = _as_handles(target, "target")
+        if q.shape != self.source.shape:
+            raise ValueError(f"target must have the shape of source, {self.source.shape}, got {q.shape}")
+        t = None
+        if len(self.segments):
+            if target_segments is None:
+                raise ValueError(f"target_segments must be given: there are {len(self.segments)} source segments")
+            t = _as_segments(target_segments, "target_segments")
+            if t.shape != self.segments.shape:
+                raise ValueError(f"target_segments must have shape {self.segments.shape}, got {t.shape}")
+        return q, t
+
+    def forward(self, target: ArrayLike | None, *, target_segments: ArrayLike | None = None) -> FloatArray:
+        """Deformed grid nodes: ``(ny, nx, 2)`` positions ``f(x[i], y[j])`` (``exact`` only)."""
+        if self._forward is None:
+            raise ValueError("forward: inverse='swap' has no forward grid")
+        q, t = self._targets(target, target_segments)
+        return self._forward(q, target_segments=t).reshape(self.y.size, self.x.size, 2)
+
+    def map(self, target: ArrayLike | None, *, target_segments: ArrayLike | None = None) -> BackwardMap:
+        """The backward map for the target handles.
+
+        Parameters
+        ----------
+        target : (n, 2) array_like
+            Target point handles.
+        target_segments : (k, 2, 2) array_like, optional
+            Target segments (required when there are source segments).
+
+        Returns
+        -------
+        BackwardMap
+        """
+        q, t = self._targets(target, target_segments)
+        H, W = self.shape
+        if self.inverse == "exact":
+            f = self._forward(q, target_segments=t).reshape(self.y.size, self.x.size, 2)
+            mx, my, count, flipped = exact_inverse(f[..., 0], f[..., 1], self.shape, x0=self.x[0], y0=self.y[0],
+                                                   step=self.step)
+            return BackwardMap(mx, my, count, flipped)
+        # swap: the MLS map from q to p, at the output nodes
+        check_handles(q, self.source, segments=t if t is not None else None,
+                      target_segments=self.segments if len(self.segments) else None, method=self.method)
+        g = _deform.deform(self.nodes, q, self.source, method=self.method, alpha=self.alpha,
+                           p_segments=t, q_segments=self.segments if len(self.segments) else None)
+        g = g.reshape(self.y.size, self.x.size, 2)
+        if self.step == 1:
+            mx = np.ascontiguousarray(g[:H, :W, 0], np.float32)
+            my = np.ascontiguousarray(g[:H, :W, 1], np.float32)
+        else:
+            mx, my = upsample(g[..., 0], g[..., 1], self.shape, self.step)
+        return BackwardMap(mx, my, np.ones((H, W), np.uint16), np.zeros((H, W), np.bool_))
+
+    def warp(self, image: np.ndarray, target: ArrayLike | None, *, target_segments: ArrayLike | None = None,
+             interpolation: str = "linear", border: str = "constant", fill=None) -> np.ndarray:
+        """Warp ``image`` (of this warper's size) to the target handles; see :func:`remap`."""
+        image = np.asarray(image)
+        if image.shape[:2] != self.shape:
+            raise ValueError(f"image has size {image.shape[:2]}, the warper was built for {self.shape}")
+        return remap(image, self.map(target, target_segments=target_segments), interpolation=interpolation,
+                     border=border, fill=fill)
+
+
+# --- remap -----------------------------------------------------------------------------------
+
+
+def parse_fill(value, channels: int) -> tuple[float, ...] | None:
+    """A fill colour as a tuple of channel values, or None for "transparent".
+
+    Accepts None / "auto" (transparent for 4-channel images, white otherwise),
+    "transparent", "none", a name "white" / "black", "#rrggbb[aa]", "r,g,b[,a]"
+    (0-255), a number (grey) or a sequence of numbers.
+    """
+    if value is None or (isinstance(value, str) and value.strip().lower() == "auto"):
+        return None if channels == 4 else (255.0,) * max(channels, 1)
+    if isinstance(value, str):
+        v = value.strip().lower()
+        if v in ("transparent", "none"):
+            return None
+        named = {"white": (255, 255, 255), "black": (0, 0, 0), "grey": (128, 128, 128), "gray": (128, 128, 128)}
+        if v in named:
+            rgb = named[v]
+        elif v.startswith("#") and len(v) in (7, 9):
+            try:
+                rgb = tuple(int(v[i:i + 2], 16) for i in range(1, len(v), 2))
+            except ValueError:
+                raise ValueError(f"fill: {value!r} is not a #rrggbb or #rrggbbaa colour") from None
+        else:
+            try:
+                rgb = tuple(float(x) for x in v.split(","))
+            except ValueError:
+                raise ValueError(f"fill: {value!r} is not a colour (use 'transparent', 'white', '#rrggbb', "
+                                 f"'r,g,b' or 'r,g,b,a')") from None
+        values = tuple(float(x) for x in rgb)
+    elif np.isscalar(value):
+        values = (float(value),)
+    else:
+        values = tuple(float(x) for x in value)
+    if not all(np.isfinite(values)) or not values:
+        raise ValueError(f"fill must be finite channel values, got {value!r}")
+    if len(values) == 1:
+        values = values * channels
+    if channels in (1, 3) and len(values) == 4:
+        if values[3] < 255:
+            return None if values[3] == 0 else values  # alpha requested: handled by the caller
+        values = values[:3]
+    if channels == 1 and len(values) == 3:
+        values = (0.299 * values[0] + 0.587 * values[1] + 0.114 * values[2],)
+    if channels == 4 and len(values) == 3:
+        values = values + (255.0,)
+    if len(values) != channels and not (channels in (1, 3) and len(values) == 4):
+        raise ValueError(f"fill has {len(values)} value(s) for an image with {channels} channel(s)")
+    return values
+
+
+def _cv_flags(cv2, interpolation: str, border: str) -> tuple[int, int]:
+    interp = {"nearest": cv2.INTER_NEAREST, "linear": cv2.INTER_LINEAR, "cubic": cv2.INTER_CUBIC,
+              "lanczos": cv2.INTER_LANCZOS4}
+    borders = {"constant": cv2.BORDER_CONSTANT, "replicate": cv2.BORDER_REPLICATE, "reflect": cv2.BORDER_REFLECT,
+               "reflect101": cv2.BORDER_REFLECT_101, "wrap": cv2.BORDER_WRAP}
+    if interpolation not in interp:
+        raise ValueError(f"interpolation must be one of {', '.join(INTERPOLATIONS)}, got {interpolation!r}")
+    if border not in borders:
+        raise ValueError(f"border must be one of {', '.join(BORDERS)}, got {border!r}")
+    return interp[interpolation], borders[border]
+
+
+def remap(image: np.ndarray, bmap: BackwardMap, *, interpolation: str = "linear", border: str = "constant",
+          fill=None) -> np.ndarray:
+    """Apply a backward map with ``cv2.remap``.
+
+    Parameters
+    ----------
+    image : (H, W) or (H, W, C) ndarray
+        uint8, uint16 or float32 image, C in 1, 3, 4 (4 = with alpha, last channel).
+    bmap : BackwardMap
+        Same (H, W) as the output.
+    interpolation : {'nearest', 'linear', 'cubic', 'lanczos'}, optional
+        Default 'linear'.
+    border : {'constant', 'replicate', 'reflect', 'reflect101', 'wrap'}, optional
+        How source positions outside the image are read (default 'constant': the fill).
+    fill : optional
+        Colour of pixels outside the source image and of pixels no deformed triangle
+        covers; see :func:`parse_fill`. Default: transparent for images with alpha, white
+        otherwise. "transparent" on an image without alpha adds an alpha channel.
+
+    Returns
+    -------
+    ndarray
+        Same dtype; same channels (plus alpha when a transparent fill was asked for an
+        image without one). Images with alpha are interpolated premultiplied, so no
+        dark fringe appears where they are transparent.
+    """
+    cv2 = require("cv2", "MLS image warping")
+    image = np.asarray(image)
+    if image.ndim not in (2, 3) or (image.ndim == 3 and image.shape[2] not in (1, 3, 4)):
+        raise ValueError(f"image must be (H, W) or (H, W, C) with C in 1, 3, 4, got {image.shape}")
+    if image.dtype not in (np.uint8, np.uint16, np.float32):
+        raise ValueError(f"image must be uint8, uint16 or float32, got {image.dtype}")
+    if max(image.shape[:2]) >= _MAX_SIDE:
+        raise ValueError(f"image: OpenCV's remap needs sides below {_MAX_SIDE}, got {image.shape[:2]}")
+    if bmap.map_x.shape != bmap.map_y.shape or bmap.map_x.ndim != 2:
+        raise ValueError("bmap: map_x and map_y must be equal (H, W) arrays")
+    flag, bmode = _cv_flags(cv2, interpolation, border)
+    squeeze = image.ndim == 2
+    img = image[..., None] if squeeze else image
+    channels = img.shape[2]
+    colour = parse_fill(fill, channels)
+    transparent = colour is None or (len(colour) == 4 and channels != 4)
+    if transparent and channels != 4:
+        # add an opaque alpha channel so that the outside can be transparent
+        top = 1.0 if img.dtype == np.float32 else float(np.iinfo(img.dtype).max)
+        base = img if channels == 3 else np.repeat(img, 3, axis=2)
+        img = np.concatenate([base, np.full(img.shape[:2] + (1,), top, img.dtype)], axis=2)
+        if colour is not None:  # r,g,b,a with a < 255
+            colour = colour
+        channels = 4
+        squeeze = False
+    if colour is None:
+        colour = (0.0, 0.0, 0.0, 0.0)
+    mx, my = bmap.map_x, bmap.map_y
+    covered = bmap.count > 0
+    if channels == 4:
+        # premultiplied alpha: interpolate colour * alpha, then divide
+        top = 1.0 if img.dtype == np.float32 else float(np.iinfo(img.dtype).max)
+        f = img.astype(np.float32)
+        a = f[..., 3:4] / top
+        f[..., :3] *= a
+        fill_pm = tuple(colour[i] * colour[3] / top for i in range(3)) + (colour[3],)
+        out = cv2.remap(f, mx, my, flag, borderMode=bmode, borderValue=fill_pm)
+        alpha = np.clip(out[..., 3:4], 0, top)
+        safe = np.where(alpha > 0, alpha, 1.0)
+        out[..., :3] = np.where(alpha > 0, out[..., :3] * (top / safe), 0.0)
+        out[..., 3:4] = alpha
+        out[~covered] = colour
+        if img.dtype != np.float32:
+            out = np.clip(np.rint(out), 0, top).astype(img.dtype)
+    else:
+        src = img[..., 0] if channels == 1 else img
+        out = cv2.remap(src, mx, my, flag, borderMode=bmode, borderValue=tuple(colour) + (0,) * (4 - len(colour)))
+        if out.ndim == 2:
+            out = out[..., None]
+        if not covered.all():
+            out[~covered] = np.asarray(colour, np.float64).astype(out.dtype)
+    if np.issubdtype(out.dtype, np.floating):
+        np.nan_to_num(out, copy=False)
+    return out[..., 0] if squeeze and out.shape[2] == 1 else out
+
+
+def warp_image(image: np.ndarray, source: ArrayLike | None, target: ArrayLike | None, *, method: str = "rigid",
+               alpha: float = 1.0, segments: ArrayLike | None = None, target_segments: ArrayLike | None = None,
+               grid: int = 1, inverse: str = "exact", interpolation: str = "linear", border: str = "constant",
+               fill=None) -> np.ndarray:
+    """Deform an image so that the source handles move to the target handles.
+
+    One-shot form of :class:`ImageWarper` (``ImageWarper(image.shape, source, ...).warp(image, target)``);
+    see there and :func:`remap` for the parameters.
+    """
+    image = np.asarray(image)
+    warper = ImageWarper(image.shape, source, method=method, alpha=alpha, segments=segments, grid=grid,
+                         inverse=inverse)
+    return warper.warp(image, target, target_segments=target_segments, interpolation=interpolation, border=border,
+                       fill=fill)
