@@ -12,3 +12,25 @@ curves:
   resolution: 256
   margin: 0.15
   cutoff: 3.0
+
+warps:
+  # Both images are drawn in code (results/warps/images/). The gingerbread man is drawn in
+  # the 348 x 404 frame of the exercise's ginger.png, so the same handle files fit both.
+  images:
+    ginger:
+      generate: {kind: gingerbread}
+      handles:
+        raise-arm: data/handles/ginger-raise-arm.json
+        bend-leg: data/handles/ginger-bend-leg.json
+        skeleton: data/handles/ginger-skeleton.json
+    checker:
+      generate: {kind: checker, width: 400, height: 400}
+      handles:
+        twist: data/handles/checker-twist.json
+  methods: [affine, similarity, rigid]
+  alpha: 1.0
+  grid: 1
+  inverse: exact
+  interpolation: linear
+  border: constant
+  fill: auto

@@ -15,3 +15,24 @@ curves:
   resolution: 400
   margin: 0.1
   cutoff: 3.0
+
+warps:
+  # The exercise's gingerbread man (348 x 404, RGB on white). Handle sets in the spirit of
+  # the paper's Fig. 1, at the figure's joints in pixel coordinates (x right, y down):
+  # head (165, 55), neck (165, 118), shoulders (112, 160) and (222, 160), hands (22, 160)
+  # and (322, 160), crotch (165, 285), knees (128, 335) and (212, 335), feet (112, 385)
+  # and (250, 385) -- read off the image and checked against meshes/2d/woody.obj (same frame).
+  images:
+    ginger:
+      path: "{shared_data}/images/ginger.png"
+      handles:
+        raise-arm: data/handles/ginger-raise-arm.json
+        bend-leg: data/handles/ginger-bend-leg.json
+        skeleton: data/handles/ginger-skeleton.json
+  methods: [affine, similarity, rigid]
+  alpha: 1.0
+  grid: 1
+  inverse: exact
+  interpolation: linear
+  border: constant
+  fill: white

@@ -243,6 +243,7 @@ def mls_transform(points: ArrayLike, source: ArrayLike | None, target: ArrayLike
     p, q, s, t = check_handles(source, target if target is not None else source, segments=segments,
                                target_segments=target_segments, method=method)
     v = as_points(points, "points", dims=(2,), min_rows=0)
+    q = p if q is None else q
     return _deform.deform(v, p, q, method=method, alpha=_check_alpha(alpha),
                           p_segments=s if len(s) else None, q_segments=t if len(s) else None)
 
@@ -253,7 +254,7 @@ __all__.append("mls_transform")
 # --- exact inverse: rasterising the deformed grid ------------------------------------------------
 
 
-@numba.njit(cache=True, inline="always")
+@numba.njit(cache=True, error_model="numpy", inline="always")
 def _edge_setup(FXf, FYf, n1, n2, o):
     """Edge n1 -> n2 of a triangle of orientation o, in canonical form (lower node index first).
 
@@ -282,7 +283,7 @@ def _edge_setup(FXf, FYf, n1, n2, o):
     return x1, y1, dx, dy, s, s * tie
 
 
-@numba.njit(parallel=True, cache=True)
+@numba.njit(parallel=True, cache=True, error_model="numpy")
 def _raster_kernel(FXf, FYf, nx, ny, x0, y0, step, row_lo, row_hi, nbands, map_x, map_y, count, flipped):
     H, W = map_x.shape
     for band in numba.prange(nbands):
@@ -408,7 +409,7 @@ def exact_inverse(fx: FloatArray, fy: FloatArray, shape: tuple[int, int], *, x0:
 # --- swap: bilinear upsampling of a grid map -----------------------------------------------------
 
 
-@numba.njit(parallel=True, cache=True)
+@numba.njit(parallel=True, cache=True, error_model="numpy")
 def _upsample_kernel(gx, gy, step, map_x, map_y):
     H, W = map_x.shape
     ny, nx = gx.shape

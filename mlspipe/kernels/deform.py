@@ -65,7 +65,7 @@ _SERIES_PHI = 0.5
 # --- line segments --------------------------------------------------------------------------
 
 
-@numba.njit(cache=True, inline="always")
+@numba.njit(cache=True, error_model="numpy", inline="always")
 def _x_minus_sin(x):
     """x - sin x without cancellation."""
     if x > 1.0:
@@ -80,7 +80,7 @@ def _x_minus_sin(x):
     return total
 
 
-@numba.njit(cache=True, inline="always")
+@numba.njit(cache=True, error_model="numpy", inline="always")
 def _sin_minus_xcos(x):
     """sin x - x cos x without cancellation."""
     if x > _SERIES_PHI:
@@ -99,7 +99,7 @@ def _sin_minus_xcos(x):
     return total
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, error_model="numpy")
 def _segment_deltas(vx, vy, ax, ay, bx, by):
     """delta00, delta01, delta11 of segment ab at v; on_segment, t of v on it.
 
@@ -153,7 +153,7 @@ def _segment_deltas(vx, vy, ax, ay, bx, by):
     return d00, d01, d11, False, 0.0
 
 
-@numba.njit(parallel=True, cache=True)
+@numba.njit(parallel=True, cache=True, error_model="numpy")
 def _segment_weights_kernel(v, a, b, out, on, t):
     m = v.shape[0]
     k = a.shape[0]
@@ -201,7 +201,7 @@ def segment_weights(v: FloatArray, a: FloatArray, b: FloatArray) -> tuple[FloatA
 # --- one evaluation point ------------------------------------------------------------------
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, error_model="numpy")
 def _node(vx, vy, P, n_pts, alpha, omega, u):
     """Fill omega (K,) and u (K, 2) at v; return (snapped, px*, py*, dx, dy).
 
@@ -280,7 +280,7 @@ def _node(vx, vy, P, n_pts, alpha, omega, u):
     return False, psx, psy, vx - psx, vy - psy
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, error_model="numpy")
 def _coefficients(P, psx, psy, dx, dy, u, method, a_out, c_out):
     """Per-control-point coefficients at one point (not on a handle).
 
@@ -334,7 +334,7 @@ _FAST = {"reassoc", "contract", "nsz", "arcp"}
 _TINY = 1e-300
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, error_model="numpy")
 def _scalar_column(vx, vy, P, n_pts, alpha, method, omega, u, a, cc, CR, CI, OM, DN, j, jo):
     """The coefficients of one point by the scalar path, written to column j (jo for OM)."""
     K = P.shape[0]
@@ -360,7 +360,7 @@ def _scalar_column(vx, vy, P, n_pts, alpha, method, omega, u, a, cc, CR, CI, OM,
     return method == 0  # affine fell back to similarity
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, error_model="numpy")
 def _block_coefficients(V, i0, nb, P, n_pts, alpha, method, CR, CI, OM, DN, j0, jo, U0, U1, R, fix,
                         omega, u, a, cc):
     """Coefficients of points V[i0:i0+nb] into columns j0.. of CR, CI, DN and jo.. of OM.
@@ -555,7 +555,7 @@ def _block_coefficients(V, i0, nb, P, n_pts, alpha, method, CR, CI, OM, DN, j0, 
     return fallback
 
 
-@numba.njit(cache=True, fastmath=_FAST)
+@numba.njit(cache=True, error_model="numpy", fastmath=_FAST)
 def _block_apply(CR, CI, OM, DN, j0, jo, nb, Q, method, out, i0, fx, fy, gx, gy):
     """f at points i0..i0+nb from the coefficient columns j0.. (OM: jo..); fx.. are (B,) scratch."""
     K = CR.shape[0]
@@ -596,7 +596,7 @@ def _block_apply(CR, CI, OM, DN, j0, jo, nb, Q, method, out, i0, fx, fy, gx, gy)
             out[i0 + b, 1] = fy[b]
 
 
-@numba.njit(parallel=True, cache=True)
+@numba.njit(parallel=True, cache=True, error_model="numpy")
 def _deform_kernel(V, P, Q, n_pts, method, alpha, nchunks, out):
     m = V.shape[0]
     K = P.shape[0]
@@ -672,7 +672,7 @@ def deform(v: FloatArray, p: FloatArray, q: FloatArray, *, method: str = "rigid"
 # --- precomputation -------------------------------------------------------------------------
 
 
-@numba.njit(parallel=True, cache=True)
+@numba.njit(parallel=True, cache=True, error_model="numpy")
 def _precompute_kernel(V, P, n_pts, method, alpha, nchunks, CR, CI, OM, DN):
     m = V.shape[0]
     K = P.shape[0]
@@ -700,7 +700,7 @@ def _precompute_kernel(V, P, n_pts, method, alpha, nchunks, CR, CI, OM, DN):
     return fallback
 
 
-@numba.njit(parallel=True, cache=True, fastmath=_FAST)
+@numba.njit(parallel=True, cache=True, error_model="numpy", fastmath=_FAST)
 def _apply_kernel(CR, CI, OM, DN, Q, method, nchunks, out):
     m = CR.shape[1]
     nblocks = (m + _B - 1) // _B

@@ -86,3 +86,81 @@ def curve_targets():
         )
         targets.append(f"{RESULTS}/curves/{name}/figures/sweep.png")
     return targets
+
+
+# --- warps --------------------------------------------------------------------------
+
+
+wildcard_constraints:
+    image=r"[A-Za-z0-9_.-]+",
+    handles=r"[A-Za-z0-9_.-]+",
+    method=r"affine|similarity|rigid",
+
+
+def warp_images():
+    out = config["warps"]["images"]
+    for name, spec in out.items():
+        if ("path" in spec) == ("generate" in spec):
+            raise ValueError(
+                f"config warps.images.{name}: give exactly one of 'path' or 'generate'"
+            )
+    return out
+
+
+def warp_image_source(wildcards):
+    spec = warp_images()[wildcards.image]
+    if "path" in spec:
+        return data_path(spec["path"])
+    return f"{RESULTS}/warps/images/{wildcards.image}.png"
+
+
+def make_image_args(wildcards):
+    spec = dict(warp_images()[wildcards.image]["generate"])
+    args = [f"--kind {spec.pop('kind')}"]
+    args += [f"--{key} {value}" for key, value in spec.items()]
+    return " ".join(args)
+
+
+def warp_handles(wildcards):
+    return data_path(warp_images()[wildcards.image]["handles"][wildcards.handles])
+
+
+def warp_options():
+    """The science options of the warps stage as mlspipe warp flags."""
+    w = config["warps"]
+    return (
+        f"--alpha {w['alpha']} --grid {w['grid']} --inverse {w['inverse']}"
+        f" --interpolation {w['interpolation']} --border {w['border']} --fill '{w['fill']}'"
+    )
+
+
+def warp_methods_of(wildcards):
+    return expand(
+        "{results}/warps/{image}/{handles}/method~{method}.png",
+        results=RESULTS,
+        image=wildcards.image,
+        handles=wildcards.handles,
+        method=config["warps"]["methods"],
+    )
+
+
+def warp_figure_args(wildcards, input):
+    return " ".join(
+        f"--warped {m}={path}"
+        for m, path in zip(config["warps"]["methods"], input.warped)
+    )
+
+
+def warp_targets():
+    targets = []
+    for name, spec in warp_images().items():
+        for handles in spec["handles"]:
+            targets += expand(
+                "{results}/warps/{image}/{handles}/method~{method}.png",
+                results=RESULTS,
+                image=name,
+                handles=handles,
+                method=config["warps"]["methods"],
+            )
+            targets.append(f"{RESULTS}/warps/{name}/{handles}/figure.png")
+    return targets

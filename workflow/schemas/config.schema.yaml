@@ -49,6 +49,66 @@ properties:
         exclusiveMinimum: 0
         default: 3.0
         description: Support of the truncated Gaussian, in units of σ.
+  warps:
+    type: object
+    default: {}
+    additionalProperties: false
+    description: >
+      The warps stage (exercise part 2): moving-least-squares image deformation
+      (Schaefer, McPhail, Warren 2006) over images x handle sets x methods.
+    properties:
+      images:
+        type: object
+        description: >
+          Named images. Each gives either a file ('path') or an image drawn in code
+          ('generate'), and its handle sets: name -> JSON handle file.
+        default:
+          ginger:
+            generate: {kind: gingerbread}
+            handles: {raise-arm: data/handles/ginger-raise-arm.json}
+        additionalProperties: {$ref: "#/$defs/warp_image"}
+        minProperties: 1
+      methods:
+        type: array
+        description: MLS deformations of the sweep.
+        items: {type: string, enum: [affine, similarity, rigid]}
+        minItems: 1
+        uniqueItems: true
+        default: [affine, similarity, rigid]
+      alpha:
+        type: number
+        exclusiveMinimum: 0
+        maximum: 10
+        default: 1.0
+        description: Weight exponent of point handles, w = 1/|p - v|^(2 alpha) (segments use 2).
+      grid:
+        type: integer
+        minimum: 1
+        default: 1
+        description: Grid step in pixels where the MLS map is evaluated (1 = every pixel).
+      inverse:
+        type: string
+        enum: [exact, swap]
+        default: exact
+        description: >
+          Backward map for cv2.remap: 'exact' inverts the paper's forward map by
+          rasterising the deformed grid; 'swap' solves MLS from the targets to the sources.
+      interpolation:
+        type: string
+        enum: [nearest, linear, cubic, lanczos]
+        default: linear
+        description: cv2.remap interpolation.
+      border:
+        type: string
+        enum: [constant, replicate, reflect, reflect101, wrap]
+        default: constant
+        description: How source positions outside the image are read ('constant' uses the fill colour).
+      fill:
+        type: string
+        default: auto
+        description: >
+          Colour outside the deformed image: 'auto' (transparent for images with alpha,
+          white otherwise), 'transparent', 'white', 'black', '#rrggbb[aa]' or 'r,g,b[,a]'.
 $defs:
   curve_dataset:
     type: object
@@ -74,3 +134,27 @@ $defs:
         items: {type: number, exclusiveMinimum: 0}
         minItems: 1
         description: σ values for this dataset (default curves.sigmas).
+  warp_image:
+    type: object
+    additionalProperties: false
+    required: [handles]
+    properties:
+      path:
+        type: string
+        description: Image file; '{shared_data}' expands to the shared_data key.
+      generate:
+        type: object
+        additionalProperties: false
+        required: [kind]
+        description: An image drawn in code (mlspipe make-image).
+        properties:
+          kind: {type: string, enum: [gingerbread, checker], description: Image to draw.}
+          width: {type: integer, minimum: 16, description: Width in pixels (default 348 gingerbread, 400 checker).}
+          height: {type: integer, minimum: 16, description: Height in pixels (default 404 gingerbread, 400 checker).}
+          seed: {type: integer, minimum: 0, default: 0, description: Seed of the texture.}
+      handles:
+        type: object
+        minProperties: 1
+        description: Handle sets, name -> JSON file (see mlspipe warp --help); '{shared_data}' expands.
+        propertyNames: {pattern: "^[A-Za-z0-9_.-]+$"}
+        additionalProperties: {type: string}

@@ -1,0 +1,258 @@
+"""MLS deformation kernels against truths: brute-force formulas, exact maps, quadrature, limits."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from scipy.integrate import quad
+
+from mlspipe.kernels.deform import METHODS, MLSCoefficients, deform, segment_weights
+from mlspipe.warp import MLSDeformation, check_handles, mls_transform
+
+
+def _perp(a):
+    return np.array([-a[1], a[0]])
+
+
+def brute_force(v, p, q, method, alpha=1.0):
+    """The paper's formulas, one point at a time, with explicit 2x2 matrices (mls-math.md §5)."""
+    out = np.empty((len(v), 2))
+    for m, x in enumerate(v):
+        w = 1.0 / np.sum((p - x) ** 2, axis=1) ** alpha
+        ps, qs = w @ p / w.sum(), w @ q / w.sum()
+        ph, qh, d = p - ps, q - qs, x - ps
+        if method == "affine":
+            M = sum(w[i] * np.outer(ph[i], ph[i]) for i in range(len(p)))
+            out[m] = d @ np.linalg.inv(M) @ sum(w[j] * np.outer(ph[j], qh[j]) for j in range(len(p))) + qs
+            continue
+        mu = sum(w[i] * ph[i] @ ph[i] for i in range(len(p)))
+        total = np.zeros(2)
+        for i in range(len(p)):
+            A = w[i] * np.array([ph[i], -_perp(ph[i])]) @ np.array([d, -_perp(d)]).T
+            total += qh[i] @ A
+        out[m] = total / mu + qs if method == "similarity" else np.linalg.norm(d) * total / np.linalg.norm(total) + qs
+    return out
+
+
+def discretised_segments(v, a, b, c, d, method, n=4001):
+    """Segments as many point handles with weights |p'| dt / |p(t) - v|^4 (composite Simpson)."""
+    t = np.linspace(0, 1, n)
+    simpson = np.ones(n)
+    simpson[1:-1:2], simpson[2:-1:2] = 4, 2
+    simpson /= 3 * (n - 1)
+    out = np.empty((len(v), 2))
+    for m, x in enumerate(v):
+        P = np.concatenate([(1 - t)[:, None] * a[j] + t[:, None] * b[j] for j in range(len(a))])
+        Q = np.concatenate([(1 - t)[:, None] * c[j] + t[:, None] * d[j] for j in range(len(a))])
+        L = np.concatenate([np.full(n, np.linalg.norm(b[j] - a[j])) for j in range(len(a))])
+        w = np.tile(simpson, len(a)) * L / np.sum((P - x) ** 2, axis=1) ** 2
+        ps, qs = w @ P / w.sum(), w @ Q / w.sum()
+        ph, qh, dd = P - ps, Q - qs, x - ps
+        if method == "affine":
+            M = (ph * w[:, None]).T @ ph
+            out[m] = dd @ np.linalg.solve(M, (ph * w[:, None]).T @ qh) + qs
+        else:
+            z = np.sum(w * (np.conj(ph[:, 0] + 1j * ph[:, 1]) * (qh[:, 0] + 1j * qh[:, 1])))
+            mu = np.sum(w * np.sum(ph * ph, axis=1))
+            f = (dd[0] + 1j * dd[1]) * (z / mu if method == "similarity" else z / abs(z))
+            if method == "rigid":
+                f *= np.linalg.norm(dd) / abs(dd[0] + 1j * dd[1]) if np.linalg.norm(dd) > 0 else 0
+            out[m] = [f.real + qs[0], f.imag + qs[1]]
+    return out
+
+
+@pytest.fixture
+def handles(rng):
+    p = rng.uniform(0, 200, (9, 2))
+    q = p + rng.normal(0, 15, p.shape)
+    return p, q
+
+
+@pytest.mark.parametrize("method", METHODS)
+@pytest.mark.parametrize("alpha", [1.0, 2.0, 1.5])
+def test_matches_brute_force(rng, handles, method, alpha):
+    p, q = handles
+    v = rng.uniform(-50, 250, (200, 2))
+    ref = brute_force(v, p, q, method, alpha)
+    # coordinates ~100 px: 1e-7 px is 1e-9 relative (alpha = 2 makes M ill-conditioned near handles)
+    np.testing.assert_allclose(deform(v, p, q, method=method, alpha=alpha), ref, atol=1e-7, rtol=0)
+    coef = MLSCoefficients(v, p, method=method, alpha=alpha)
+    np.testing.assert_allclose(coef.apply(q), ref, atol=1e-7, rtol=0)
+
+
+@pytest.mark.parametrize("method", METHODS)
+def test_handles_map_exactly_and_identity(rng, handles, method):
+    p, q = handles
+    # f(p_i) = q_i exactly, from the fused path and from the precomputation
+    assert np.array_equal(deform(p, p, q, method=method), q)
+    assert np.array_equal(MLSDeformation(p, p, method=method)(q), q)
+    # q = p is the identity
+    v = rng.uniform(-100, 300, (500, 2))
+    np.testing.assert_allclose(mls_transform(v, p, p, method=method), v, atol=1e-9)
+
+
+def test_exact_maps_are_reproduced(rng, handles):
+    p, _ = handles
+    v = rng.uniform(-100, 300, (400, 2))
+    A = np.array([[1.2, 0.35], [-0.25, 0.8]])
+    b = np.array([13.0, -7.5])
+    th, s = 0.7, 1.3
+    R = np.array([[np.cos(th), -np.sin(th)], [np.sin(th), np.cos(th)]])
+    for method, M in (("affine", A), ("similarity", s * R), ("rigid", R)):
+        f = mls_transform(v, p, p @ M.T + b, method=method)
+        np.testing.assert_allclose(f, v @ M.T + b, atol=1e-8)
+    # rigid does not reproduce a scaling (it is rigid), similarity does not reproduce a shear
+    assert np.abs(mls_transform(v, p, p @ (s * R).T, method="rigid") - v @ (s * R).T).max() > 1
+    assert np.abs(mls_transform(v, p, p @ A.T, method="similarity") - v @ A.T).max() > 1
+
+
+def test_rigid_zero_over_zero_gives_centroid():
+    # mirror move: q = -p about the origin; at the origin vec f = 0 by symmetry, answer q* = 0
+    p = np.array([[-1.0, 0.0], [1.0, 0.0], [0.0, -1.0], [0.0, 1.0]])
+    q = np.array([[1.0, 0.0], [-1.0, 0.0], [0.0, -1.0], [0.0, 1.0]])
+    v = np.array([[0.0, 0.0], [1e-300, 0.0]])
+    for f in (deform(v, p, q, method="rigid"), MLSCoefficients(v, p, method="rigid").apply(q)):
+        assert np.isfinite(f).all()
+        np.testing.assert_allclose(f[0], [0.0, 0.0], atol=1e-12)
+
+
+def test_never_nan_near_handles(rng, handles):
+    p, q = handles
+    tiny = np.array([0.0, 1e-13, 1e-9, 1e-6, 1e-3])
+    v = np.concatenate([p + t * rng.normal(size=p.shape) for t in tiny])
+    for method in METHODS:
+        for alpha in (1.0, 2.0, 4.0):
+            f = deform(v, p, q, method=method, alpha=alpha)
+            assert np.isfinite(f).all()
+            # continuity towards the handle
+            near = f[len(p):2 * len(p)]
+            np.testing.assert_allclose(near, q, atol=1e-6)
+
+
+# --- line segments -----------------------------------------------------------------------
+
+
+def _quadrature(v, a, b):
+    L = np.linalg.norm(b - a)
+    t_star = np.clip(np.dot(v - a, b - a) / L**2, 0, 1)
+
+    def w(t):
+        return L / np.sum(((1 - t) * a + t * b - v) ** 2) ** 2
+
+    kw = dict(epsabs=0, epsrel=1e-12, limit=400, points=[t_star] if 0 < t_star < 1 else None)
+    return np.array([quad(lambda t: w(t) * (1 - t) ** 2, 0, 1, **kw)[0],
+                     quad(lambda t: w(t) * (1 - t) * t, 0, 1, **kw)[0],
+                     quad(lambda t: w(t) * t * t, 0, 1, **kw)[0]])
+
+
+def test_segment_closed_forms_against_quadrature(rng):
+    a, b = np.array([10.0, 20.0]), np.array([60.0, 35.0])
+    e = (b - a) / np.linalg.norm(b - a)
+    n = np.array([-e[1], e[0]])
+    cases = [rng.uniform(-20, 90, 2) for _ in range(20)]
+    # on the line of the segment, outside it (the collinear branch; both sides, near and far)
+    cases += [a - 5 * e, a - 0.5 * e, b + 7 * e, b + 100 * e, a - 300 * e]
+    # nearly on the line: where the general closed form cancels
+    cases += [a - 5 * e + h * n for h in (1e-12, 1e-9, 1e-6, 1e-4, 1e-2)]
+    cases += [b + 3 * e - 1e-3 * n]
+    # close to the segment's interior and its end points
+    cases += [a + 0.4 * (b - a) + 0.5 * n, a + 0.5 * (b - a) - 2 * n, b + 0.3 * n]
+    v = np.array(cases)
+    delta, on, _ = segment_weights(v, a[None], b[None])
+    assert not on.any()
+    for k, x in enumerate(v):
+        ref = _quadrature(x, a, b)
+        np.testing.assert_allclose(delta[k, 0], ref, rtol=1e-9, err_msg=f"v = {x}")
+
+
+def test_segment_collinear_closed_form(rng):
+    # delta00 = L^5/(3 y x^3), delta01 = L^5/(6 y^2 x^2), delta11 = L^5/(3 y^3 x) on the line
+    a, b = np.array([0.0, 0.0]), np.array([4.0, 0.0])
+    for xv in (-3.0, -0.25, 4.5, 11.0):
+        v = np.array([xv, 0.0])
+        L = 4.0
+        x = np.dot(v - a, b - a)
+        y = np.dot(v - b, b - a)
+        want = [L**5 / (3 * y * x**3), L**5 / (6 * y**2 * x**2), L**5 / (3 * y**3 * x)]
+        got, on, _ = segment_weights(v[None], a[None], b[None])
+        np.testing.assert_allclose(got[0, 0], want, rtol=1e-13)
+        assert (np.array(want) > 0).all()
+
+
+def test_points_on_a_segment_map_to_the_target_segment(rng):
+    S = np.array([[[10.0, 10.0], [90.0, 30.0]], [[20.0, 80.0], [70.0, 60.0]]])
+    T = S + rng.normal(0, 8, S.shape)
+    t = np.array([0.0, 0.25, 0.5, 1.0])
+    v = (1 - t)[:, None] * S[0, 0] + t[:, None] * S[0, 1]
+    want = (1 - t)[:, None] * T[0, 0] + t[:, None] * T[0, 1]
+    for method in METHODS:
+        f = mls_transform(v, None, None, segments=S, target_segments=T, method=method)
+        np.testing.assert_allclose(f, want, atol=1e-9)
+
+
+@pytest.mark.parametrize("method", METHODS)
+def test_segments_match_discretised_points(rng, method):
+    S = np.array([[[10.0, 10.0], [90.0, 30.0]], [[20.0, 80.0], [70.0, 60.0]], [[100.0, 90.0], [110.0, 20.0]]])
+    T = S + rng.normal(0, 8, S.shape)
+    v = rng.uniform(0, 120, (6, 2))
+    got = mls_transform(v, None, None, segments=S, target_segments=T, method=method)
+    ref = discretised_segments(v, S[:, 0], S[:, 1], T[:, 0], T[:, 1], method)
+    np.testing.assert_allclose(got, ref, atol=1e-6)
+
+
+def test_segment_handles_reproduce_exact_maps(rng):
+    S = np.array([[[10.0, 10.0], [90.0, 30.0]], [[20.0, 80.0], [70.0, 60.0]]])
+    v = rng.uniform(-20, 120, (100, 2))
+    th = 0.4
+    R = np.array([[np.cos(th), -np.sin(th)], [np.sin(th), np.cos(th)]])
+    A = np.array([[1.1, 0.3], [0.1, 0.7]])
+    for method, M in (("affine", A), ("similarity", 1.5 * R), ("rigid", R)):
+        T = S @ M.T + 5.0
+        f = mls_transform(v, None, None, segments=S, target_segments=T, method=method)
+        np.testing.assert_allclose(f, v @ M.T + 5.0, atol=1e-8)
+
+
+def test_mixed_points_and_segments_precompute_equals_fused(rng):
+    p = rng.uniform(0, 100, (4, 2))
+    q = p + rng.normal(0, 5, p.shape)
+    S = np.array([[[10.0, 10.0], [90.0, 30.0]]])
+    T = S + 3.0
+    v = np.concatenate([rng.uniform(0, 100, (300, 2)), p, S[0]])
+    for method in METHODS:
+        fused = mls_transform(v, p, q, segments=S, target_segments=T, method=method)
+        pre = MLSDeformation(p, v, segments=S, method=method)(q, target_segments=T)
+        np.testing.assert_allclose(pre, fused, atol=1e-9)
+        np.testing.assert_array_equal(fused[300:304], q)
+        np.testing.assert_allclose(fused[304:], T[0], atol=1e-12)
+
+
+# --- handle errors -------------------------------------------------------------------------
+
+
+@pytest.mark.parametrize("source, method, match", [
+    ([[0, 0], [1, 1]], "affine", "at least 3"),
+    ([[0, 0], [1, 1], [2, 2], [5, 5]], "affine", "collinear"),
+    ([[0, 0]], "rigid", "at least 2"),
+    ([[0, 0], [3, 4], [0, 0]], "similarity", "handles 0 and 2 coincide"),
+    ([[0, 0], [1, np.nan]], "rigid", "finite"),
+    ([[0, 0, 0]], "rigid", r"shape \(n, 2\)"),
+])
+def test_bad_handles(source, method, match):
+    with pytest.raises(ValueError, match=match):
+        check_handles(source, method=method)
+
+
+def test_bad_targets_and_segments():
+    p = [[0, 0], [10, 0], [0, 10]]
+    with pytest.raises(ValueError, match="target must have the shape"):
+        check_handles(p, [[0, 0]])
+    with pytest.raises(ValueError, match="zero length"):
+        check_handles(None, segments=[[[1, 1], [1, 1]], [[0, 0], [5, 5]]])
+    with pytest.raises(ValueError, match="lies on segment 0"):
+        check_handles([[2, 2], [9, 0]], segments=[[[0, 0], [5, 5]]])
+    with pytest.raises(ValueError, match="alpha"):
+        MLSDeformation(p, [[1, 1]], alpha=0)
+    with pytest.raises(ValueError, match="method"):
+        MLSDeformation(p, [[1, 1]], method="projective")
+    # one segment plus a point off its line is enough for affine
+    check_handles([[0, 9]], segments=[[[0, 0], [5, 5]]], method="affine")
