@@ -1,0 +1,411 @@
+"""Image warping through cv2.remap: identity, cv2.warpAffine equivalence, exact inversion, folds, fills, CLI."""
+
+from __future__ import annotations
+
+import hashlib
+import json
+from pathlib import Path
+
+import cv2
+import numpy as np
+import pytest
+
+from mlspipe.images import GINGER_JOINTS, checker, gingerbread
+from mlspipe.io import InputError, read_handles, read_image, write_image
+from mlspipe.kernels.deform import deform
+from mlspipe.warp import ImageWarper, exact_inverse, mls_transform, remap, warp_image
+
+from conftest import REPO, run_cli
+
+
+@pytest.fixture
+def image(rng):
+    """A smooth random RGB image (interpolation differences stay small)."""
+    small = rng.uniform(0, 255, (24, 32, 3)).astype(np.uint8)
+    return cv2.resize(small, (256, 192), interpolation=cv2.INTER_CUBIC)
+
+
+@pytest.fixture
+def handles16(rng):
+    p = rng.uniform(30, 220, (16, 2))
+    return p, p + rng.normal(0, 10, p.shape)
+
+
+@pytest.mark.parametrize("inverse", ["exact", "swap"])
+@pytest.mark.parametrize("grid", [1, 5])
+@pytest.mark.parametrize("method", ["affine", "similarity", "rigid"])
+def test_identity_is_exact(image, handles16, inverse, grid, method):
+    p, _ = handles16
+    out = warp_image(image, p, p, method=method, grid=grid, inverse=inverse)
+    assert out.dtype == image.dtype and out.shape == image.shape
+    assert np.array_equal(out, image)
+
+
+def _exact_maps():
+    th, s = 0.35, 1.15
+    R = np.array([[np.cos(th), -np.sin(th)], [np.sin(th), np.cos(th)]])
+    return {"affine": np.array([[1.1, 0.3], [-0.2, 0.9]]), "similarity": s * R, "rigid": R}
+
+
+@pytest.mark.parametrize("inverse", ["exact", "swap"])
+@pytest.mark.parametrize("grid", [1, 5])
+@pytest.mark.parametrize("method", ["affine", "similarity", "rigid"])
+def test_exact_maps_reproduce_warpaffine(image, handles16, inverse, grid, method):
+    """Handles related by an exact map give cv2.warpAffine of the image with that map.
+
+    Tolerance: at most 1 grey level at every pixel whose source position lies at least
+    2 px inside the source image (both OpenCV paths round coordinates to 1/32 px in fixed
+    point, in different orders); near the border of the source at most 1 level on 99% of
+    the pixels (the inside/outside decision for the last half pixel can differ).
+    """
+    p, _ = handles16
+    M = _exact_maps()[method]
+    b = np.array([25.0, -15.0])
+    q = p @ M.T + b
+    h, w = image.shape[:2]
+    ref = cv2.warpAffine(image, np.hstack([M, b[:, None]]), (w, h), flags=cv2.INTER_LINEAR,
+                         borderMode=cv2.BORDER_CONSTANT, borderValue=(255, 255, 255))
+    out = warp_image(image, p, q, method=method, grid=grid, inverse=inverse, fill="white")
+    diff = np.abs(out.astype(int) - ref.astype(int)).max(axis=2)
+    yy, xx = np.mgrid[0:h, 0:w]
+    src = (np.stack([xx, yy], -1).reshape(-1, 2) - b) @ np.linalg.inv(M).T
+    inside = ((src[:, 0] >= 2) & (src[:, 0] <= w - 3) & (src[:, 1] >= 2) & (src[:, 1] <= h - 3)).reshape(h, w)
+    assert inside.mean() > 0.3
+    assert diff[inside].max() <= 1
+    assert (diff <= 1).mean() >= 0.99
+
+
+@pytest.mark.parametrize("method", ["affine", "similarity", "rigid"])
+@pytest.mark.parametrize("grid", [1, 5])
+def test_exact_inverse_inverts_the_forward_map(handles16, method, grid):
+    """|f(g(x)) - x| <= 0.05 px (median) over pixels away from fold-overs."""
+    p, q = handles16
+    warper = ImageWarper((256, 256), p, method=method, grid=grid)
+    bmap = warper.map(q)
+    regular = bmap.regular
+    assert regular.mean() > 0.8
+    yy, xx = np.nonzero(regular)
+    g = np.stack([bmap.map_x[regular], bmap.map_y[regular]], axis=1).astype(np.float64)
+    err = np.hypot(*(deform(g, p, q, method=method) - np.stack([xx, yy], 1)).T)
+    assert np.median(err) <= 0.05
+    # and g is where the forward map sends the grid nodes: f(node) lands on the deformed grid
+    assert np.isfinite(bmap.map_x).all() and np.isfinite(bmap.map_y).all()
+
+
+def test_swap_is_the_reverse_mls_map(handles16):
+    """Brute force: at grid step 1 the swap map is MLS from q to p evaluated at every pixel."""
+    p, q = handles16
+    bmap = ImageWarper((60, 80), p, method="rigid", inverse="swap").map(q)
+    yy, xx = np.mgrid[0:60, 0:80]
+    pix = np.stack([xx.ravel(), yy.ravel()], 1).astype(float)
+    ref = np.array([mls_transform(pt[None], q, p, method="rigid")[0] for pt in pix[::37]])
+    got = np.stack([bmap.map_x.ravel()[::37], bmap.map_y.ravel()[::37]], 1)
+    np.testing.assert_allclose(got, ref, atol=1e-3)  # float32 maps
+
+
+def test_swap_grid_upsampling_error_is_small(handles16):
+    p, q = handles16
+    fine = ImageWarper((256, 256), p, method="rigid", inverse="swap").map(q)
+    coarse = ImageWarper((256, 256), p, method="rigid", inverse="swap", grid=5).map(q)
+    err = np.hypot(fine.map_x - coarse.map_x, fine.map_y - coarse.map_y)
+    assert np.mean(err) < 0.2 and np.percentile(err, 99) < 1.0
+
+
+@pytest.mark.parametrize("step", [1, 2, 5])
+def test_every_pixel_covered_once_by_a_regular_tiling(step):
+    """Top-left rule: pixels on shared edges and vertices belong to exactly one triangle."""
+    x = np.arange(-step, 40 + step + 1, step, dtype=float)
+    X, Y = np.meshgrid(x, x)
+    for fx, fy, mirror in ((X, Y, False), (X + 3, Y - 2, False), (Y, X, True)):  # identity, shift, transpose
+        _, _, count, flipped = exact_inverse(fx, fy, (41, 41), x0=x[0], y0=x[0], step=step)
+        # pixels on the mesh's own bottom or right boundary are outside (top-left rule)
+        inside = np.zeros((41, 41), bool)
+        inside[max(0, int(np.ceil(fy.min()))):int(np.ceil(fy.max())),
+               max(0, int(np.ceil(fx.min()))):int(np.ceil(fx.max()))] = True
+        assert count[inside].min() == 1 and count.max() == 1
+        assert (count[~inside] == 0).all()
+        # the transpose is a mirror: every triangle is flipped, and still covers once
+        assert (flipped[inside] == mirror).all()
+
+
+def _brute_force_raster(fx, fy, shape, x0, y0, step):
+    """Per-pixel reference of the fold-over rule: first unflipped triangle, else first flipped."""
+    ny, nx = fx.shape
+    H, W = shape
+    mx = np.full(shape, np.nan)
+    my = np.full(shape, np.nan)
+    count = np.zeros(shape, int)
+    ambiguous = np.zeros(shape, bool)
+    best = np.full(shape, -1)
+    best_flipped = np.zeros(shape, bool)
+    yy, xx = np.mgrid[0:H, 0:W].astype(float)
+    t = 0
+    for j in range(ny - 1):
+        for i in range(nx - 1):
+            n = [(j, i), (j, i + 1), (j + 1, i + 1), (j + 1, i)]
+            for tri in ((n[0], n[1], n[2]), (n[0], n[2], n[3])):
+                P = np.array([[fx[a], fy[a]] for a in tri])
+                S = np.array([[x0 + step * a[1], y0 + step * a[0]] for a in tri])
+                T = np.array([[P[1, 0] - P[0, 0], P[2, 0] - P[0, 0]], [P[1, 1] - P[0, 1], P[2, 1] - P[0, 1]]])
+                det = np.linalg.det(T)
+                if det == 0:
+                    t += 1
+                    continue
+                lb, lc = np.linalg.solve(T, np.stack([xx.ravel() - P[0, 0], yy.ravel() - P[0, 1]]))
+                la = 1 - lb - lc
+                lam = np.stack([la, lb, lc]).reshape(3, H, W)
+                inside = (lam >= -1e-9).all(axis=0)
+                ambiguous |= inside & (lam <= 1e-9).any(axis=0)
+                take = inside & ((best < 0) | (best_flipped & (det > 0)))
+                src = np.tensordot(S.T, lam, axes=1)
+                mx[take], my[take] = src[0][take], src[1][take]
+                best[take] = t
+                best_flipped[take] = det < 0
+                count += inside
+                t += 1
+    return mx, my, count, ambiguous
+
+
+def test_fold_overs_are_resolved_deterministically(rng):
+    """A grid folded over itself: the raster matches the per-pixel reference, run after run."""
+    step = 4
+    x = np.arange(-step, 32 + step + 1, step, dtype=float)
+    X, Y = np.meshgrid(x, x)
+    fx = X + rng.normal(0, 0.4, X.shape)
+    fy = Y + rng.normal(0, 0.4, Y.shape)
+    fx[:, 5] += 2.5 * step  # a column pushed past its neighbour: its right cells flip over
+    fy[4, :] -= 1.7 * step  # and a row past the one above
+    maps = [exact_inverse(fx, fy, (33, 33), x0=x[0], y0=x[0], step=step) for _ in range(3)]
+    for other in maps[1:]:
+        for a, b in zip(maps[0], other):
+            assert np.array_equal(a, b)
+    mx, my, count, flipped = maps[0]
+    assert (count >= 3).any()  # two unflipped layers and the flipped one between them
+    rx, ry, rcount, ambiguous = _brute_force_raster(fx, fy, (33, 33), x[0], x[0], step)
+    ok = ~ambiguous
+    assert ok.mean() > 0.9
+    np.testing.assert_array_equal(count[ok], rcount[ok])
+    covered = ok & (rcount > 0)
+    np.testing.assert_allclose(mx[covered], rx[covered], atol=1e-4)
+    np.testing.assert_allclose(my[covered], ry[covered], atol=1e-4)
+
+
+def test_handles_outside_the_image(image, rng):
+    h, w = image.shape[:2]
+    p = np.array([[-40.0, -30.0], [w + 50.0, -20.0], [w + 30.0, h + 60.0], [-25.0, h + 10.0], [w / 2, h / 2]])
+    q = p + rng.normal(0, 8, p.shape)
+    for method in ("affine", "similarity", "rigid"):
+        bmap = ImageWarper(image.shape, p, method=method).map(q)
+        assert np.isfinite(bmap.map_x).all() and bmap.covered.mean() > 0.9
+    # an exact map given only by handles outside the image still reproduces warpAffine inside
+    M = _exact_maps()["rigid"]
+    out = warp_image(image, p[:4], p[:4] @ M.T + 5.0, method="rigid", fill="white")
+    ref = cv2.warpAffine(image, np.hstack([M, [[5.0], [5.0]]]), (w, h), borderValue=(255, 255, 255))
+    assert (np.abs(out.astype(int) - ref).max(axis=2) <= 1).mean() > 0.99
+
+
+def test_alpha_is_interpolated_premultiplied():
+    img = np.zeros((64, 64, 4), np.uint8)
+    img[..., 0] = 255  # red
+    img[8:56, 8:56, 3] = 255  # opaque square on a transparent background
+    p = np.array([[10.0, 10.0], [50.0, 12.0], [30.0, 50.0]])
+    out = warp_image(img, p, p + [[3, 1], [-2, 4], [1, -3]], method="rigid", interpolation="cubic")
+    seen = out[..., 3] > 0
+    assert seen.any() and (out[..., 3] == 0).any()
+    assert (out[seen, 0] >= 254).all() and (out[seen, 1:3] <= 1).all()  # no dark fringe
+
+
+def test_fills_borders_and_interpolations(image, handles16):
+    p, q = handles16
+    q = q + [60.0, 0.0]  # uncovers a band on the left
+    warper = ImageWarper(image.shape, p, method="similarity")
+    rgba = warper.warp(image, q, fill="transparent")
+    assert rgba.shape[2] == 4 and (rgba[..., 3] == 0).any() and (rgba[..., 3] == 255).any()
+    for fill, colour in (("black", (0, 0, 0)), ("#ff8000", (255, 128, 0)), ("10,20,30", (10, 20, 30))):
+        out = warper.warp(image, q, fill=fill)
+        assert tuple(out[100, 0]) == colour
+    for interpolation in ("nearest", "linear", "cubic", "lanczos"):
+        for border in ("constant", "replicate", "reflect", "reflect101", "wrap"):
+            out = warper.warp(image, q, interpolation=interpolation, border=border)
+            assert out.shape == image.shape
+    grey = warper.warp(image[..., 0], q)
+    assert grey.shape == image.shape[:2]
+    f32 = warper.warp(image.astype(np.float32) / 255, q, interpolation="lanczos")
+    assert np.isfinite(f32).all()
+    with pytest.raises(ValueError, match="interpolation"):
+        warper.warp(image, q, interpolation="bicubic")
+    with pytest.raises(ValueError, match="fill"):
+        warper.warp(image, q, fill="mauve-ish")
+
+
+def test_warper_argument_errors(image, handles16):
+    p, q = handles16
+    with pytest.raises(ValueError, match="grid"):
+        ImageWarper(image.shape, p, grid=0)
+    with pytest.raises(ValueError, match="inverse"):
+        ImageWarper(image.shape, p, inverse="approx")
+    warper = ImageWarper(image.shape, p)
+    with pytest.raises(ValueError, match="target must have the shape"):
+        warper.map(q[:3])
+    with pytest.raises(ValueError, match="image has size"):
+        warper.warp(image[:10], q)
+
+
+def test_segments_warp(image):
+    S = np.array([[[40.0, 40.0], [200.0, 50.0]], [[60.0, 150.0], [190.0, 140.0]]])
+    T = S + [[[0, 0], [0, 20.0]], [[0, 0], [0, -15.0]]]
+    for method in ("affine", "similarity", "rigid"):
+        for inverse in ("exact", "swap"):
+            out = warp_image(image, None, None, segments=S, target_segments=T, method=method, inverse=inverse)
+            assert out.shape == image.shape
+    ident = warp_image(image, None, None, segments=S, target_segments=S, method="rigid")
+    assert np.array_equal(ident, image)
+
+
+# --- files and CLI ---------------------------------------------------------------------------
+
+
+def _sha(path: Path) -> str:
+    return hashlib.sha256(path.read_bytes()).hexdigest()
+
+
+def test_generated_images():
+    g = gingerbread()
+    assert g.shape == (404, 348, 4) and g.dtype == np.uint8
+    assert np.array_equal(g, gingerbread())  # deterministic
+    for name, (x, y) in GINGER_JOINTS.items():
+        assert g[int(y), int(x), 3] == 255, name  # every joint is on the figure
+    assert checker().shape == (400, 400, 3)
+
+
+def test_handle_files_of_the_repository():
+    for path in sorted((REPO / "data" / "handles").glob("*.json")):
+        h = read_handles(path)
+        assert len(h.source) + len(h.segments) >= 2, path
+
+
+@pytest.mark.parametrize("content, problem", [
+    ("{not json", "not valid JSON (line 1"),
+    ('{"source": [[0, 0]]}', "missing key(s) 'target'"),
+    ('{"source": [[0, 0], [1, 2]], "target": [[0, 0]]}', "source has 2 handle(s) but target has 1"),
+    ('{"source": [[0, 0, 1]], "target": [[0, 0, 1]]}', "source must be a list [[x, y], ...]"),
+    ('{"source": [[0, 0], [0, 0]], "target": [[1, 1], [2, 2]]}', "coincide"),
+    ('{"source": [[0, 0], ["a", 0]], "target": [[1, 1], [2, 2]]}', "of numbers"),
+    ('{"source": [[0, 0], [1, 0]], "target": [[1, 1], [2, 2]], "handels": 1}', "unknown key(s) 'handels'"),
+    ('{"source": [], "target": []}', "has no handles"),
+])
+def test_bad_handle_files(tmp_path, content, problem):
+    path = tmp_path / "h.json"
+    path.write_text(content)
+    with pytest.raises(InputError) as err:
+        read_handles(path)
+    assert str(err.value).startswith(str(path)) and problem in str(err.value)
+
+
+@pytest.fixture
+def files(tmp_path, image, handles16):
+    img = tmp_path / "in.png"
+    write_image(img, image)
+    p, q = handles16
+    h = tmp_path / "h.json"
+    h.write_text(json.dumps({"source": p.tolist(), "target": q.tolist()}))
+    return img, h
+
+
+def test_cli_warp_and_figure(tmp_path, files):
+    img, h = files
+    before = (_sha(img), _sha(h))
+    out = tmp_path / "out" / "rigid.png"
+    proc = run_cli("warp", img, "--handles", h, "--method", "rigid", "--grid", "2", "-o", out)
+    assert "done in" in proc.stderr
+    warped = read_image(out)
+    assert warped.shape == read_image(img).shape
+    run_cli("warp", img, "--handles", h, "--method", "affine", "--inverse", "swap", "--fill", "transparent",
+            "--interpolation", "cubic", "-o", tmp_path / "affine.png")
+    assert read_image(tmp_path / "affine.png").shape[2] == 4
+    fig = tmp_path / "fig.png"
+    run_cli("warp-figure", img, "--handles", h, "--warped", f"rigid={out}", "-o", fig)
+    assert fig.stat().st_size > 10_000
+    assert (_sha(img), _sha(h)) == before  # inputs never modified
+
+
+def test_cli_help_shows_defaults():
+    for cmd in ("warp", "warp-figure", "make-image"):
+        text = run_cli(cmd, "--help").stdout
+        assert "default" in text
+    text = run_cli("warp", "--help").stdout
+    for flag in ("--alpha", "--grid", "--inverse", "--interpolation", "--border", "--fill", "--method"):
+        assert flag in text
+
+
+def _fails(tmp_path, *args) -> str:
+    out = tmp_path / "never.png"
+    proc = run_cli(*args, "-o", out, check=False)
+    assert proc.returncode == 1
+    lines = proc.stderr.strip().splitlines()
+    assert len(lines) == 1, proc.stderr
+    assert not out.exists() and not list(tmp_path.glob(".never*"))
+    return lines[0]
+
+
+def test_cli_errors(tmp_path, files):
+    img, h = files
+    msg = _fails(tmp_path, "warp", tmp_path / "missing.png", "--handles", h)
+    assert "missing.png: no such file" in msg
+    msg = _fails(tmp_path, "warp", img, "--handles", tmp_path / "nope.json")
+    assert "nope.json: no such file" in msg
+    bad = tmp_path / "bad.json"
+    bad.write_text('{"source": [[1, 1], [5, 5], [9, 9]], "target": [[1, 1], [5, 5], [9, 10]]}')
+    msg = _fails(tmp_path, "warp", img, "--handles", bad, "--method", "affine")
+    assert str(bad) in msg and "collinear" in msg
+    few = tmp_path / "few.json"
+    few.write_text('{"source": [[1, 1], [5, 5]], "target": [[1, 1], [5, 6]]}')
+    msg = _fails(tmp_path, "warp", img, "--handles", few, "--method", "affine")
+    assert str(few) in msg and "at least 3" in msg
+    broken = tmp_path / "broken.json"
+    broken.write_text('{"source": [[1, 1], [5, 5]], "target": ')
+    msg = _fails(tmp_path, "warp", img, "--handles", broken)
+    assert str(broken) in msg and "not valid JSON" in msg
+    notimg = tmp_path / "notimage.png"
+    notimg.write_text("hello")
+    msg = _fails(tmp_path, "warp", notimg, "--handles", h)
+    assert "notimage.png: not a readable image" in msg
+    msg = _fails(tmp_path, "warp", img, "--handles", h, "--alpha", "-1")
+    assert "--alpha" in msg
+
+
+def test_exercise_gingerbread(shared_data, tmp_path):
+    """The exercise's ginger.png with the project's handle sets: the joints lie on the figure."""
+    img = shared_data / "images" / "ginger.png"
+    image = read_image(img)
+    assert image.shape == (404, 348, 3)
+    # joints are on the figure (not the white background), checked against woody.obj too;
+    # woody.obj has the same x but y pointing up: y_obj = 403 - y_image
+    obj = (shared_data / "meshes" / "2d" / "woody.obj").read_text().split("\n")
+    V = np.array([[float(x) for x in line.split()[1:3]] for line in obj if line.startswith("v ")])
+    F = np.array([[int(x.split("/")[0]) - 1 for x in line.split()[1:4]] for line in obj if line.startswith("f ")])
+    h = read_handles(REPO / "data" / "handles" / "ginger-raise-arm.json")
+    for x, y_img in h.source:
+        assert image[int(y_img), int(x)].min() < 240
+        y = 403 - y_img
+        a, b, c = V[F[:, 0]], V[F[:, 1]], V[F[:, 2]]
+        d = (b[:, 0] - a[:, 0]) * (c[:, 1] - a[:, 1]) - (b[:, 1] - a[:, 1]) * (c[:, 0] - a[:, 0])
+        l1 = ((b[:, 0] - x) * (c[:, 1] - y) - (b[:, 1] - y) * (c[:, 0] - x)) / d
+        l2 = ((c[:, 0] - x) * (a[:, 1] - y) - (c[:, 1] - y) * (a[:, 0] - x)) / d
+        assert ((l1 >= 0) & (l2 >= 0) & (1 - l1 - l2 >= 0)).any(), (x, y_img)
+    out = tmp_path / "arm.png"
+    run_cli("warp", img, "--handles", REPO / "data" / "handles" / "ginger-raise-arm.json", "-o", out)
+    warped = read_image(out)
+    assert warped.shape == image.shape
+    # the raised hand is now dough where the background was
+    (hx, hy) = h.target[list(GINGER_JOINTS).index("right_hand")]
+    assert image[int(hy), int(hx)].min() > 240 and warped[int(hy), int(hx)].min() < 240
+
+
+def test_remap_rejects_bad_images(handles16):
+    p, q = handles16
+    bmap = ImageWarper((20, 20), p[:3], method="rigid").map(q[:3])
+    with pytest.raises(ValueError, match="uint8, uint16 or float32"):
+        remap(np.zeros((20, 20), np.int64), bmap)
+    with pytest.raises(ValueError, match="C in 1, 3, 4"):
+        remap(np.zeros((20, 20, 2), np.uint8), bmap)
