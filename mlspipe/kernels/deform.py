@@ -601,6 +601,7 @@ def _deform_kernel(V, P, Q, n_pts, method, alpha, nchunks, out):
     m = V.shape[0]
     K = P.shape[0]
     nblocks = (m + _B - 1) // _B
+    zero = np.int64(0)
     for c in numba.prange(nchunks):
         CR = np.empty((K, _B))
         CI = np.empty((K, _B))
@@ -615,11 +616,11 @@ def _deform_kernel(V, P, Q, n_pts, method, alpha, nchunks, out):
         a = np.empty(K)
         cc = np.empty((K, 2))
         for blk in range(c * nblocks // nchunks, (c + 1) * nblocks // nchunks):
-            i0 = blk * _B
-            nb = min(_B, m - i0)
-            _block_coefficients(V, i0, nb, P, n_pts, alpha, method, CR, CI, OM, DN, 0, 0, U0, U1, R, fix,
+            i0 = np.int64(blk) * _B
+            nb = np.int64(min(_B, m - i0))
+            _block_coefficients(V, i0, nb, P, n_pts, alpha, method, CR, CI, OM, DN, zero, zero, U0, U1, R, fix,
                                 omega, u, a, cc)
-            _block_apply(CR, CI, OM, DN, 0, 0, nb, Q, method, out, i0, R[0], R[1], R[2], R[3])
+            _block_apply(CR, CI, OM, DN, zero, zero, nb, Q, method, out, i0, R[0], R[1], R[2], R[3])
 
 
 def _nchunks(m: int) -> int:
@@ -677,6 +678,7 @@ def _precompute_kernel(V, P, n_pts, method, alpha, nchunks, CR, CI, OM, DN):
     m = V.shape[0]
     K = P.shape[0]
     nblocks = (m + _B - 1) // _B
+    zero = np.int64(0)
     fallback = 0
     for c in numba.prange(nchunks):
         OMs = np.empty((K, _B))
@@ -689,13 +691,13 @@ def _precompute_kernel(V, P, n_pts, method, alpha, nchunks, CR, CI, OM, DN):
         a = np.empty(K)
         cc = np.empty((K, 2))
         for blk in range(c * nblocks // nchunks, (c + 1) * nblocks // nchunks):
-            i0 = blk * _B
-            nb = min(_B, m - i0)
+            i0 = np.int64(blk) * _B
+            nb = np.int64(min(_B, m - i0))
             if method == 2:
                 fallback += _block_coefficients(V, i0, nb, P, n_pts, alpha, method, CR, CI, OM, DN, i0, i0,
                                                 U0, U1, R, fix, omega, u, a, cc)
             else:
-                fallback += _block_coefficients(V, i0, nb, P, n_pts, alpha, method, CR, CI, OMs, DN, i0, 0,
+                fallback += _block_coefficients(V, i0, nb, P, n_pts, alpha, method, CR, CI, OMs, DN, i0, zero,
                                                 U0, U1, R, fix, omega, u, a, cc)
     return fallback
 
@@ -707,8 +709,8 @@ def _apply_kernel(CR, CI, OM, DN, Q, method, nchunks, out):
     for c in numba.prange(nchunks):
         R = np.empty((4, _B))
         for blk in range(c * nblocks // nchunks, (c + 1) * nblocks // nchunks):
-            i0 = blk * _B
-            nb = min(_B, m - i0)
+            i0 = np.int64(blk) * _B
+            nb = np.int64(min(_B, m - i0))
             _block_apply(CR, CI, OM, DN, i0, i0, nb, Q, method, out, i0, R[0], R[1], R[2], R[3])
 
 
