@@ -17,7 +17,7 @@ warps:
   # Both images are drawn in code (results/warps/images/). The gingerbread man is drawn in
   # the 348 x 404 frame of the exercise's ginger.png, so the same handle files fit both.
   images:
-    ginger:
+    gingerbread:
       generate: {kind: gingerbread}
       handles:
         raise-arm: data/handles/ginger-raise-arm.json

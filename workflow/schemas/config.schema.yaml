@@ -63,7 +63,7 @@ properties:
           Named images. Each gives either a file ('path') or an image drawn in code
           ('generate'), and its handle sets: name -> JSON handle file.
         default:
-          ginger:
+          gingerbread:
             generate: {kind: gingerbread}
             handles: {raise-arm: data/handles/ginger-raise-arm.json}
         additionalProperties: {$ref: "#/$defs/warp_image"}
