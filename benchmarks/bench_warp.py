@@ -119,7 +119,9 @@ def main() -> None:
         shape = (n, n)
 
         def remap(mx, my):
-            return cv2.remap(img, mx, my, cv2.INTER_LINEAR, borderMode=cv2.BORDER_CONSTANT,
+            # the same remap for every row: fixed-point maps (what mlspipe.warp.remap does)
+            m1, m2 = cv2.convertMaps(mx, my, cv2.CV_16SC2)
+            return cv2.remap(img, m1, m2, cv2.INTER_LINEAR, borderMode=cv2.BORDER_CONSTANT,
                              borderValue=(255, 255, 255))
 
         if not (args.quick and n == 1024):

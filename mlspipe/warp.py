@@ -327,13 +327,13 @@ def _raster_kernel(FXf, FYf, nx, ny, x0, y0, step, row_lo, row_hi, nbands, map_x
                     bx1, by1, bdx, bdy, bsg, btie = _edge_setup(FXf, FYf, B, C, o)
                     cx1, cy1, cdx, cdy, csg, ctie = _edge_setup(FXf, FYf, C, A, o)
                     inv_area = 1.0 / abs(area2)
-                    # source positions of A, B, C
-                    sxa = x0 + step * (A % nx)
-                    sya = y0 + step * (A // nx)
-                    sxb = x0 + step * (B % nx)
-                    syb = y0 + step * (B // nx)
-                    sxc = x0 + step * (C % nx)
-                    syc = y0 + step * (C // nx)
+                    # source positions of A, B, C (cell (i, j); A is its top-left node)
+                    sxa = x0 + step * i
+                    sya = y0 + step * j
+                    sxb = sxa + step
+                    syb = sya + step * tri
+                    sxc = sxa + step * (1 - tri)
+                    syc = sya + step
                     for py_i in range(int(ylo), int(yhi) + 1):
                         py = float(py_i)
                         ta = adx * (py - ay1)
@@ -719,7 +719,12 @@ def remap(image: np.ndarray, bmap: BackwardMap, *, interpolation: str = "linear"
         squeeze = False
     if colour is None:
         colour = (0.0, 0.0, 0.0, 0.0)
-    mx, my = bmap.map_x, bmap.map_y
+    # OpenCV's remap turns float maps into fixed point (1/32 px) tile by tile anyway;
+    # converting once up front is faster (same result, a few times faster on 2 cores)
+    if flag == cv2.INTER_NEAREST:
+        mx, my = cv2.convertMaps(bmap.map_x, bmap.map_y, cv2.CV_16SC2, nninterpolation=True)
+    else:
+        mx, my = cv2.convertMaps(bmap.map_x, bmap.map_y, cv2.CV_16SC2)
     covered = bmap.count > 0
     if channels == 4:
         # premultiplied alpha: interpolate colour * alpha, then divide
