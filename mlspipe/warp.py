@@ -683,7 +683,8 @@ def remap(image: np.ndarray, bmap: BackwardMap, *, interpolation: str = "linear"
     fill : optional
         Colour of pixels outside the source image and of pixels no deformed triangle
         covers; see :func:`parse_fill`. Default: transparent for images with alpha, white
-        otherwise. "transparent" on an image without alpha adds an alpha channel.
+        otherwise. "transparent" on an image without alpha adds an alpha channel. Colours
+        are given in 8-bit units (0-255) and scaled to uint16 or float32 ([0, 1]) images.
 
     Returns
     -------
@@ -706,29 +707,26 @@ def remap(image: np.ndarray, bmap: BackwardMap, *, interpolation: str = "linear"
     squeeze = image.ndim == 2
     img = image[..., None] if squeeze else image
     channels = img.shape[2]
-    colour = parse_fill(fill, channels)
-    transparent = colour is None or (len(colour) == 4 and channels != 4)
-    if transparent and channels != 4:
-        # add an opaque alpha channel so that the outside can be transparent
-        top = 1.0 if img.dtype == np.float32 else float(np.iinfo(img.dtype).max)
+    top = 1.0 if img.dtype == np.float32 else float(np.iinfo(img.dtype).max)
+    colour = parse_fill(fill, channels)  # 8-bit units, None = transparent
+    if channels != 4 and (colour is None or len(colour) == 4):
+        # a transparent (or translucent) outside on an image without alpha: add an opaque alpha
         base = img if channels == 3 else np.repeat(img, 3, axis=2)
         img = np.concatenate([base, np.full(img.shape[:2] + (1,), top, img.dtype)], axis=2)
-        if colour is not None:  # r,g,b,a with a < 255
-            colour = colour
         channels = 4
         squeeze = False
     if colour is None:
         colour = (0.0, 0.0, 0.0, 0.0)
-    # OpenCV's remap turns float maps into fixed point (1/32 px) tile by tile anyway;
-    # converting once up front is faster (same result, a few times faster on 2 cores)
-    if flag == cv2.INTER_NEAREST:
-        mx, my = cv2.convertMaps(bmap.map_x, bmap.map_y, cv2.CV_16SC2, nninterpolation=True)
-    else:
-        mx, my = cv2.convertMaps(bmap.map_x, bmap.map_y, cv2.CV_16SC2)
+    colour = tuple(c * top / 255.0 for c in colour)  # to the image's range (uint16, float32 in [0, 1])
+    mx, my = bmap.map_x, bmap.map_y
+    if flag == cv2.INTER_LINEAR and img.dtype == np.uint8 and channels != 4:
+        # OpenCV's remap turns float maps into fixed point (1/32 px) tile by tile anyway;
+        # converting once up front gives the same pixels, faster (not offered for every
+        # depth and interpolation, hence only here)
+        mx, my = cv2.convertMaps(mx, my, cv2.CV_16SC2)
     covered = bmap.count > 0
     if channels == 4:
         # premultiplied alpha: interpolate colour * alpha, then divide
-        top = 1.0 if img.dtype == np.float32 else float(np.iinfo(img.dtype).max)
         f = img.astype(np.float32)
         a = f[..., 3:4] / top
         f[..., :3] *= a

@@ -409,3 +409,13 @@ def test_remap_rejects_bad_images(handles16):
         remap(np.zeros((20, 20), np.int64), bmap)
     with pytest.raises(ValueError, match="C in 1, 3, 4"):
         remap(np.zeros((20, 20, 2), np.uint8), bmap)
+
+
+def test_fill_scales_to_the_image_range(handles16):
+    p, q = handles16
+    warper = ImageWarper((64, 64), p[:4] / 4, method="rigid")
+    q = p[:4] / 4 + [20.0, 0.0]
+    for dtype, white in ((np.uint16, 65535), (np.float32, 1.0)):
+        img = np.full((64, 64, 3), white / 2, dtype)
+        out = warper.warp(img, q, fill="white")
+        assert out.dtype == dtype and np.isclose(out[32, 0], white).all()
