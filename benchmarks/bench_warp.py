@@ -157,8 +157,8 @@ def main() -> None:
                 warper = ImageWarper(shape, p, method=method, grid=step)
                 pre_ms = 1e3 * (time.perf_counter() - t0)
                 ms = timed(lambda: remap(*_maps(warper.map(q))), repeat * (3 if step > 1 else 1))
-                add(f"mlspipe {method} exact, precomputed, grid {step}: update + remap"
-                    f" (precompute {pre_ms:.0f} ms)", n, ms)
+                how = f"precomputed in {pre_ms:.0f} ms" if warper.precomputed else "not precomputed"
+                add(f"mlspipe {method} exact, ImageWarper grid {step}: update + remap ({how})", n, ms)
         for name, size, ms, _, _ in rows:
             if size == n:
                 rows[rows.index((name, size, ms, None, None))] = (name, size, ms, ref_ms[0], tps_ms[0])

@@ -54,6 +54,8 @@ INTERPOLATIONS = ("nearest", "linear", "cubic", "lanczos")
 BORDERS = ("constant", "replicate", "reflect", "reflect101", "wrap")
 #: Largest weight exponent accepted (beyond it the weights under/overflow float64).
 MAX_ALPHA = 10.0
+#: Largest precomputation ImageWarper keeps with precompute='auto' (bytes).
+PRECOMPUTE_BYTES = 32 * 2**20
 #: OpenCV's remap needs image sides below this.
 _MAX_SIDE = 32767
 
@@ -509,10 +511,16 @@ class ImageWarper:
     inverse : {'exact', 'swap'}, optional
         How the backward map is made (default 'exact', see the module docstring).
         ``swap`` cannot precompute (its source handles are the targets).
+    precompute : {'auto', True, False}, optional
+        Keep the target-independent coefficients of every node (``exact`` only). 'auto'
+        (default) does so while they take at most ``PRECOMPUTE_BYTES`` (coarse grids, the
+        interactive case); for per-pixel grids of large images evaluating the map afresh
+        at each update is faster than streaming hundreds of MB of coefficients.
     """
 
     def __init__(self, shape: Sequence[int], source: ArrayLike | None, *, method: str = "rigid",
-                 alpha: float = 1.0, segments: ArrayLike | None = None, grid: int = 1, inverse: str = "exact"):
+                 alpha: float = 1.0, segments: ArrayLike | None = None, grid: int = 1, inverse: str = "exact",
+                 precompute: bool | str = "auto"):
         if len(shape) < 2 or int(shape[0]) < 1 or int(shape[1]) < 1:
             raise ValueError(f"shape must be (H, W) with H, W >= 1, got {tuple(shape)}")
         self.shape = (int(shape[0]), int(shape[1]))
@@ -535,8 +543,25 @@ class ImageWarper:
             self.y = _axis(H, self.step, 0)
         nodes = np.stack(np.meshgrid(self.x, self.y), axis=-1).reshape(-1, 2)
         self.nodes = nodes
+        if precompute not in ("auto", True, False):
+            raise ValueError(f"precompute must be 'auto', True or False, got {precompute!r}")
+        n_ctrl = len(p) + 2 * len(s)
+        if precompute == "auto":
+            # stored coefficients pay off while they stay small; beyond that, reading them
+            # back costs more memory traffic than computing the map again
+            precompute = nodes.shape[0] * n_ctrl * 24 <= PRECOMPUTE_BYTES
+        self.precomputed = bool(precompute) and inverse == "exact"
         self._forward = (MLSDeformation(p, nodes, method=method, alpha=self.alpha, segments=s)
-                         if inverse == "exact" else None)
+                         if self.precomputed else None)
+
+    def _forward_map(self, q, t):
+        """f at the grid nodes, (ny, nx, 2): from the precomputation, or evaluated afresh."""
+        if self._forward is not None:
+            f = self._forward(q, target_segments=t)
+        else:
+            f = _deform.deform(self.nodes, self.source, q, method=self.method, alpha=self.alpha,
+                               p_segments=self.segments if len(self.segments) else None, q_segments=t)
+        return f.reshape(self.y.size, self.x.size, 2)
 
     def _targets(self, target, target_segments):
         q = _as_handles(target, "target")
@@ -553,10 +578,10 @@ class ImageWarper:
 
     def forward(self, target: ArrayLike | None, *, target_segments: ArrayLike | None = None) -> FloatArray:
         """Deformed grid nodes: ``(ny, nx, 2)`` positions ``f(x[i], y[j])`` (``exact`` only)."""
-        if self._forward is None:
+        if self.inverse != "exact":
             raise ValueError("forward: inverse='swap' has no forward grid")
         q, t = self._targets(target, target_segments)
-        return self._forward(q, target_segments=t).reshape(self.y.size, self.x.size, 2)
+        return self._forward_map(q, t)
 
     def map(self, target: ArrayLike | None, *, target_segments: ArrayLike | None = None) -> BackwardMap:
         """The backward map for the target handles.
@@ -575,7 +600,7 @@ class ImageWarper:
         q, t = self._targets(target, target_segments)
         H, W = self.shape
         if self.inverse == "exact":
-            f = self._forward(q, target_segments=t).reshape(self.y.size, self.x.size, 2)
+            f = self._forward_map(q, t)
             mx, my, count, flipped = exact_inverse(f[..., 0], f[..., 1], self.shape, x0=self.x[0], y0=self.y[0],
                                                    step=self.step)
             return BackwardMap(mx, my, count, flipped)

@@ -419,3 +419,14 @@ def test_fill_scales_to_the_image_range(handles16):
         img = np.full((64, 64, 3), white / 2, dtype)
         out = warper.warp(img, q, fill="white")
         assert out.dtype == dtype and np.isclose(out[32, 0], white).all()
+
+
+def test_precompute_or_not_gives_the_same_map(handles16):
+    p, q = handles16
+    for method in ("affine", "rigid"):
+        a = ImageWarper((100, 120), p, method=method, grid=3, precompute=True)
+        b = ImageWarper((100, 120), p, method=method, grid=3, precompute=False)
+        assert a.precomputed and not b.precomputed
+        ma, mb = a.map(q), b.map(q)
+        np.testing.assert_allclose(ma.map_x, mb.map_x, atol=1e-3)
+        assert np.array_equal(ma.count, mb.count) or (ma.count != mb.count).mean() < 1e-3

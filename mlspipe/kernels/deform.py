@@ -367,7 +367,7 @@ def _block_coefficients(V, i0, nb, P, n_pts, alpha, method, CR, CI, OM, DN, j0, 
 
     CR + i CI per control point and point: affine A_k + omega_k, similarity
     c_k / mu + omega_k, rigid c_k (then OM = omega and DN = |d|). U0, U1 (K, B) and
-    R (8, B) are scratch; fix (B,) is set where the scalar path was used. Returns the
+    R (10, B) are scratch; fix (B,) is set where the scalar path was used. Returns the
     number of affine points that fell back to similarity.
     """
     K = P.shape[0]
@@ -380,6 +380,11 @@ def _block_coefficients(V, i0, nb, P, n_pts, alpha, method, CR, CI, OM, DN, j0, 
     m01 = R[5]
     m11 = R[6]
     dd = R[7]
+    vx = R[8]
+    vy = R[9]
+    for b in range(nb):
+        vx[b] = V[i0 + b, 0]
+        vy[b] = V[i0 + b, 1]
     for b in range(nb):
         tot[b] = 0.0
         sx[b] = 0.0
@@ -395,23 +400,23 @@ def _block_coefficients(V, i0, nb, P, n_pts, alpha, method, CR, CI, OM, DN, j0, 
         py = P[k, 1]
         if alpha == 1.0:
             for b in range(nb):
-                ex = px - V[i0 + b, 0]
-                ey = py - V[i0 + b, 1]
+                ex = px - vx[b]
+                ey = py - vy[b]
                 r2 = ex * ex + ey * ey
                 minr2[b] = min(minr2[b], r2)
                 U0[k, b] = 1.0 / max(r2, _TINY)
         elif alpha == 2.0:
             for b in range(nb):
-                ex = px - V[i0 + b, 0]
-                ey = py - V[i0 + b, 1]
+                ex = px - vx[b]
+                ey = py - vy[b]
                 r2 = ex * ex + ey * ey
                 minr2[b] = min(minr2[b], r2)
                 r2 = max(r2, _TINY)
                 U0[k, b] = 1.0 / (r2 * r2)
         else:
             for b in range(nb):
-                ex = px - V[i0 + b, 0]
-                ey = py - V[i0 + b, 1]
+                ex = px - vx[b]
+                ey = py - vy[b]
                 r2 = ex * ex + ey * ey
                 minr2[b] = min(minr2[b], r2)
                 U0[k, b] = max(r2, _TINY) ** (-alpha)
@@ -419,7 +424,7 @@ def _block_coefficients(V, i0, nb, P, n_pts, alpha, method, CR, CI, OM, DN, j0, 
     for j in range(nseg):
         ka = n_pts + 2 * j
         for b in range(nb):
-            d00, d01, d11, on, t = _segment_deltas(V[i0 + b, 0], V[i0 + b, 1], P[ka, 0], P[ka, 1],
+            d00, d01, d11, on, t = _segment_deltas(vx[b], vy[b], P[ka, 0], P[ka, 1],
                                                    P[ka + 1, 0], P[ka + 1, 1])
             if on:
                 fix[b] = True
@@ -458,8 +463,8 @@ def _block_coefficients(V, i0, nb, P, n_pts, alpha, method, CR, CI, OM, DN, j0, 
         tot[b] = inv
         sx[b] = psx
         sy[b] = psy
-        ex = V[i0 + b, 0] - psx
-        ey = V[i0 + b, 1] - psy
+        ex = vx[b] - psx
+        ey = vy[b] - psy
         dd[b] = math.sqrt(ex * ex + ey * ey)
     # u_k, moments, normalised omega (kept in OM; for affine/similarity OM is scratch)
     for k in range(n_pts):
@@ -506,8 +511,8 @@ def _block_coefficients(V, i0, nb, P, n_pts, alpha, method, CR, CI, OM, DN, j0, 
             OM[ka + 1, jo + b] = (d01 + d11) * tot[b]
     # per-point factors: affine (ex, ey) = d M^-1 in (m00, m01); similarity 1/mu in m00
     for b in range(nb):
-        dx = V[i0 + b, 0] - sx[b]
-        dy = V[i0 + b, 1] - sy[b]
+        dx = vx[b] - sx[b]
+        dy = vy[b] - sy[b]
         mu = m00[b] + m11[b]
         if method == 0:
             det = m00[b] * m11[b] - m01[b] * m01[b]
@@ -609,7 +614,7 @@ def _deform_kernel(V, P, Q, n_pts, method, alpha, nchunks, out):
         DN = np.empty(_B)
         U0 = np.empty((K, _B))
         U1 = np.empty((K, _B))
-        R = np.empty((8, _B))
+        R = np.empty((10, _B))
         fix = np.empty(_B, np.bool_)
         omega = np.empty(K)
         u = np.empty((K, 2))
@@ -684,7 +689,7 @@ def _precompute_kernel(V, P, n_pts, method, alpha, nchunks, CR, CI, OM, DN):
         OMs = np.empty((K, _B))
         U0 = np.empty((K, _B))
         U1 = np.empty((K, _B))
-        R = np.empty((8, _B))
+        R = np.empty((10, _B))
         fix = np.empty(_B, np.bool_)
         omega = np.empty(K)
         u = np.empty((K, 2))
