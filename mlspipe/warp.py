@@ -161,6 +161,21 @@ def check_handles(source: ArrayLike | None, target: ArrayLike | None = None, *,
     return p, q, s, t
 
 
+def _check_targets(source: FloatArray, segments: FloatArray, target, target_segments):
+    """Targets matching validated source handles: (q, t), t None when there are no segments."""
+    q = _as_handles(target, "target")
+    if q.shape != source.shape:
+        raise ValueError(f"target must have the shape of source, {source.shape}, got {q.shape}")
+    t = None
+    if len(segments):
+        if target_segments is None:
+            raise ValueError(f"target_segments must be given: there are {len(segments)} source segments")
+        t = _as_segments(target_segments, "target_segments")
+        if t.shape != segments.shape:
+            raise ValueError(f"target_segments must have shape {segments.shape}, got {t.shape}")
+    return q, t
+
+
 def _check_alpha(alpha: float) -> float:
     a = float(alpha)
     if not (np.isfinite(a) and 0 < a <= MAX_ALPHA):
@@ -222,16 +237,7 @@ class MLSDeformation:
 
     def __call__(self, target: ArrayLike | None, *, target_segments: ArrayLike | None = None) -> FloatArray:
         """Deformed positions ``f(points)`` for the target handles: (m, 2) float64."""
-        q = _as_handles(target, "target")
-        if q.shape != self.source.shape:
-            raise ValueError(f"target must have the shape of source, {self.source.shape}, got {q.shape}")
-        t = None
-        if len(self.segments):
-            if target_segments is None:
-                raise ValueError(f"target_segments must be given: the deformation has {len(self.segments)} segments")
-            t = _as_segments(target_segments, "target_segments")
-            if t.shape != self.segments.shape:
-                raise ValueError(f"target_segments must have shape {self.segments.shape}, got {t.shape}")
+        q, t = _check_targets(self.source, self.segments, target, target_segments)
         return self._coef.apply(q, t)
 
 
@@ -564,17 +570,7 @@ class ImageWarper:
         return f.reshape(self.y.size, self.x.size, 2)
 
     def _targets(self, target, target_segments):
-        q = _as_handles(target, "target")
-        if q.shape != self.source.shape:
-            raise ValueError(f"target must have the shape of source, {self.source.shape}, got {q.shape}")
-        t = None
-        if len(self.segments):
-            if target_segments is None:
-                raise ValueError(f"target_segments must be given: there are {len(self.segments)} source segments")
-            t = _as_segments(target_segments, "target_segments")
-            if t.shape != self.segments.shape:
-                raise ValueError(f"target_segments must have shape {self.segments.shape}, got {t.shape}")
-        return q, t
+        return _check_targets(self.source, self.segments, target, target_segments)
 
     def forward(self, target: ArrayLike | None, *, target_segments: ArrayLike | None = None) -> FloatArray:
         """Deformed grid nodes: ``(ny, nx, 2)`` positions ``f(x[i], y[j])`` (``exact`` only)."""

@@ -430,3 +430,14 @@ def test_precompute_or_not_gives_the_same_map(handles16):
         ma, mb = a.map(q), b.map(q)
         np.testing.assert_allclose(ma.map_x, mb.map_x, atol=1e-3)
         assert np.array_equal(ma.count, mb.count) or (ma.count != mb.count).mean() < 1e-3
+
+
+@pytest.mark.parametrize("inverse", ["exact", "swap"])
+def test_output_pixel_at_a_target_shows_its_source(rng, inverse):
+    """Integer handles, grid 1: the backward map sends each target pixel to its source handle."""
+    p = rng.integers(20, 100, (6, 2)).astype(float)
+    q = p + rng.integers(-6, 7, p.shape)
+    bmap = ImageWarper((120, 120), p, method="rigid", inverse=inverse).map(q)
+    qi = q.astype(int)
+    got = np.stack([bmap.map_x[qi[:, 1], qi[:, 0]], bmap.map_y[qi[:, 1], qi[:, 0]]], 1)
+    np.testing.assert_allclose(got, p, atol=1e-4)  # float32 maps

@@ -601,6 +601,13 @@ def _block_apply(CR, CI, OM, DN, j0, jo, nb, Q, method, out, i0, fx, fy, gx, gy)
             out[i0 + b, 1] = fy[b]
 
 
+@numba.njit(cache=True, error_model="numpy")
+def _scratch(K):
+    """Per-chunk scratch of _block_coefficients: U0, U1, R, fix, then the scalar path's."""
+    return (np.empty((K, _B)), np.empty((K, _B)), np.empty((10, _B)), np.empty(_B, np.bool_),
+            np.empty(K), np.empty((K, 2)), np.empty(K), np.empty((K, 2)))
+
+
 @numba.njit(parallel=True, cache=True, error_model="numpy")
 def _deform_kernel(V, P, Q, n_pts, method, alpha, nchunks, out):
     m = V.shape[0]
@@ -612,14 +619,7 @@ def _deform_kernel(V, P, Q, n_pts, method, alpha, nchunks, out):
         CI = np.empty((K, _B))
         OM = np.empty((K, _B))
         DN = np.empty(_B)
-        U0 = np.empty((K, _B))
-        U1 = np.empty((K, _B))
-        R = np.empty((10, _B))
-        fix = np.empty(_B, np.bool_)
-        omega = np.empty(K)
-        u = np.empty((K, 2))
-        a = np.empty(K)
-        cc = np.empty((K, 2))
+        U0, U1, R, fix, omega, u, a, cc = _scratch(K)
         for blk in range(c * nblocks // nchunks, (c + 1) * nblocks // nchunks):
             i0 = np.int64(blk) * _B
             nb = np.int64(min(_B, m - i0))
@@ -687,14 +687,7 @@ def _precompute_kernel(V, P, n_pts, method, alpha, nchunks, CR, CI, OM, DN):
     fallback = 0
     for c in numba.prange(nchunks):
         OMs = np.empty((K, _B))
-        U0 = np.empty((K, _B))
-        U1 = np.empty((K, _B))
-        R = np.empty((10, _B))
-        fix = np.empty(_B, np.bool_)
-        omega = np.empty(K)
-        u = np.empty((K, 2))
-        a = np.empty(K)
-        cc = np.empty((K, 2))
+        U0, U1, R, fix, omega, u, a, cc = _scratch(K)
         for blk in range(c * nblocks // nchunks, (c + 1) * nblocks // nchunks):
             i0 = np.int64(blk) * _B
             nb = np.int64(min(_B, m - i0))
