@@ -29,9 +29,20 @@ def fmt(value):
     return f"{float(value):g}"
 
 
+PROJECT = Path(workflow.basedir)
+
+
 def data_path(path):
-    """A dataset path from the config; '{shared_data}' expands to config['shared_data']."""
-    return path.format(shared_data=config["shared_data"])
+    """A file named in the config.
+
+    '{shared_data}' expands to config['shared_data']. A relative path is taken from
+    the working directory if it exists there, else from the project directory, so
+    the project's own data/ (and ../shared/data beside it) are found from anywhere.
+    """
+    path = Path(path.format(shared_data=config["shared_data"]))
+    if path.is_absolute() or path.exists() or not (PROJECT / path).exists():
+        return str(path)
+    return str(PROJECT / path)
 
 
 # --- curves -------------------------------------------------------------------------

@@ -12,7 +12,8 @@ properties:
     default: ../shared/data
     description: >
       Folder of the shared real data (exercise curves, meshes, images). Dataset
-      paths may use the placeholder {shared_data}. Relative to the working directory.
+      paths may use the placeholder {shared_data}. Relative paths in the config are
+      looked up in the working directory, then in the project directory.
   curves:
     type: object
     default: {}
