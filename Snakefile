@@ -15,6 +15,7 @@ if not workflow.overwrite_configfiles:
 include: "workflow/rules/common.smk"
 include: "workflow/rules/curves.smk"
 include: "workflow/rules/meshes.smk"
+include: "workflow/rules/warps.smk"
 
 
 rule all:
@@ -22,3 +23,4 @@ rule all:
     input:
         curve_targets(),
         mesh_targets(),
+        warp_targets(),

@@ -28,3 +28,24 @@ meshes:
   format: ply
   render: {enabled: true, size: 480, view: [0.0, 0.0, 1.0]}
   compare: {enabled: true, filters: [rimls, apss, taubin, laplacian, two_step], filter_scale: 4.0}
+warps:
+  # Both images are drawn in code (results/warps/images/). The gingerbread man is drawn in
+  # the 348 x 404 frame of the exercise's ginger.png, so the same handle files fit both.
+  images:
+    gingerbread:
+      generate: {kind: gingerbread}
+      handles:
+        raise-arm: data/handles/ginger-raise-arm.json
+        bend-leg: data/handles/ginger-bend-leg.json
+        skeleton: data/handles/ginger-skeleton.json
+    checker:
+      generate: {kind: checker, width: 400, height: 400}
+      handles:
+        twist: data/handles/checker-twist.json
+  methods: [affine, similarity, rigid]
+  alpha: 1.0
+  grid: 1
+  inverse: exact
+  interpolation: linear
+  border: constant
+  fill: auto
