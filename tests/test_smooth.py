@@ -71,14 +71,14 @@ def test_noisy_sphere_projects_onto_its_radius(rng):
     p = unit_sphere_points(rng, 2000)
     noisy = p * (1 + 0.01 * rng.standard_normal((len(p), 1)))
     surf = IMLSSurface(noisy, p, sigma=0.1)
-    start = noisy[:500] * 1.03
+    start = 1.05 * p[:500]  # 0.05 outside the sphere
     out = surf.project(start, iterations=8).points
     r = np.linalg.norm(out, axis=1)
     # constant-fit IMLS on a sphere sits about sigma^2 / (2R) = 0.005 outside it;
     # the noise averages out to well below its 0.01 level
     assert abs(np.median(r) - 1.0) < 0.008
     assert np.abs(r - 1.0).max() < 0.02
-    assert np.abs(np.linalg.norm(start, axis=1) - 1).min() > 0.02  # they did move
+    assert np.abs(r - 1.0).mean() < 0.2 * 0.05  # from 0.05 off to within a fifth of that
 
 
 def test_plane_is_a_fixed_point(rng):
@@ -129,8 +129,8 @@ def test_projection_2d_and_edge_cases(rng):
 def test_mesh_scale_is_robust_to_noise():
     sphere = make_primitive("sphere", resolution=30)
     e = mean_edge_length(sphere.vertices, sphere.faces)
-    noisy = add_noise(sphere.vertices, 0.005, seed=1)
-    assert mean_edge_length(noisy, sphere.faces) > 1.3 * e
+    noisy = add_noise(sphere.vertices, 0.015, seed=1)  # about half an edge length per axis
+    assert mean_edge_length(noisy, sphere.faces) > 1.4 * e
     assert abs(mesh_scale(noisy, sphere.faces) / e - 1) < 0.1
 
 
