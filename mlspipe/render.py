@@ -127,19 +127,19 @@ ERROR_CMAP = "viridis"
 _MESH_GREY = (0.72, 0.74, 0.78)
 
 
-def _renderer(size: int):
+def _renderer(width: int, height: int):
     """An Open3D offscreen renderer (headless; Mesa's llvmpipe Vulkan here).
 
     Post-processing is switched off: with it, the first frame on llvmpipe took
     minutes (shader compilation) and colours were tone-mapped; without it the
-    first frame takes well under a second.
+    first frame takes about a second.
     """
     from ._optional import require
 
     o3d = require("open3d", "mesh renders")
-    from open3d.visualization import rendering
-
     import os
+
+    from open3d.visualization import rendering
 
     # Filament and Mesa print start-up banners on fds 1 and 2: keep them out of the logs
     saved = [os.dup(1), os.dup(2)]
@@ -147,7 +147,7 @@ def _renderer(size: int):
         with open(os.devnull, "w") as devnull:
             os.dup2(devnull.fileno(), 1)
             os.dup2(devnull.fileno(), 2)
-            r = rendering.OffscreenRenderer(int(size), int(size))
+            r = rendering.OffscreenRenderer(int(width), int(height))
     finally:
         os.dup2(saved[0], 1)
         os.dup2(saved[1], 2)
@@ -158,20 +158,74 @@ def _renderer(size: int):
     return o3d, rendering, r
 
 
-def _camera(vertices_list, view: np.ndarray, fov: float):
-    lo = np.min([v.min(axis=0) for v in vertices_list], axis=0)
-    hi = np.max([v.max(axis=0) for v in vertices_list], axis=0)
-    centre = (lo + hi) / 2
-    radius = 0.5 * float(np.linalg.norm(hi - lo))
+def _frame(view: np.ndarray):
+    """Orthonormal camera frame (right, up, back) for a view direction."""
     d = np.asarray(view, np.float64) / np.linalg.norm(view)
-    dist = radius / np.sin(np.radians(fov / 2)) * 1.02
-    up = np.array([0.0, 1.0, 0.0]) if abs(d[1]) < 0.9 else np.array([0.0, 0.0, 1.0])
-    return centre, centre + dist * d, up
+    up0 = np.array([0.0, 1.0, 0.0]) if abs(d[1]) < 0.9 else np.array([0.0, 0.0, 1.0])
+    right = np.cross(up0, d)
+    right /= np.linalg.norm(right)
+    return right, np.cross(d, right), d
 
 
-def render_mesh_images(meshes, *, colors=None, size: int = 480, view=(0.0, 0.0, 1.0), fov: float = 30.0
-                       ) -> list[np.ndarray]:
-    """Render meshes with one renderer and one camera (framing all of them).
+def _render_frame(meshes, colors, size: int, view, subdivide: int) -> list[np.ndarray]:
+    k = len(meshes)
+    right, up, back = _frame(np.asarray(view, float))
+    lo = np.min([np.asarray(v).min(axis=0) for v, _ in meshes], axis=0)
+    hi = np.max([np.asarray(v).max(axis=0) for v, _ in meshes], axis=0)
+    centre = (lo + hi) / 2
+    radius = 0.5 * float(np.linalg.norm(hi - lo)) * 1.03
+    pitch = 2 * radius
+    o3d, rendering, r = _renderer(size * k, size)
+    mat = rendering.MaterialRecord()
+    mat.shader = "defaultLit"
+    colors = colors or [None] * k
+    for j, ((v, f), c) in enumerate(zip(meshes, colors)):
+        v = np.asarray(v, np.float64) + (j - (k - 1) / 2) * pitch * right
+        m = o3d.geometry.TriangleMesh(o3d.utility.Vector3dVector(v), o3d.utility.Vector3iVector(np.asarray(f, np.int32)))
+        col = np.tile(_MESH_GREY, (len(v), 1)) if c is None else np.clip(np.asarray(c, np.float64), 0, 1)
+        m.vertex_colors = o3d.utility.Vector3dVector(col)
+        if subdivide:
+            m = m.subdivide_midpoint(number_of_iterations=subdivide)  # same surface, colours interpolated
+        m.compute_vertex_normals()
+        r.scene.add_geometry(f"mesh{j}", m, mat)
+    eye = centre + 4 * radius * back
+    r.setup_camera(30.0, centre.astype(np.float32), eye.astype(np.float32), up.astype(np.float32))
+    cam = rendering.Camera
+    r.scene.camera.set_projection(cam.Projection.Ortho, -k * radius, k * radius, -radius, radius, 0.5 * radius,
+                                  8 * radius)
+    img = np.asarray(r.render_to_image()).copy()
+    return [img[:, j * size:(j + 1) * size] for j in range(k)]
+
+
+def _render_child(conn, meshes, colors, size, view, subdivide):  # pragma: no cover - runs in a child process
+    try:
+        conn.send(("ok", _render_frame(meshes, colors, size, view, subdivide)))
+    except BaseException as exc:
+        conn.send(("error", f"{type(exc).__name__}: {exc}"))
+    finally:
+        conn.close()
+
+
+#: Seconds one render may take before it is retried (see :func:`render_mesh_images`).
+RENDER_TIMEOUT = 30.0
+
+
+def render_mesh_images(meshes, *, colors=None, size: int = 480, view=(0.0, 0.0, 1.0),
+                       timeout: float | None = None) -> list[np.ndarray]:
+    """Render meshes with one orthographic camera, in one frame, and cut it into panels.
+
+    The frame is drawn in a child process: Open3D 0.20's offscreen renderer on
+    llvmpipe hangs for good on some inputs (a second frame from one renderer,
+    and some small meshes, e.g. Open3D's sphere at resolution 16-22). A render
+    that has not finished after ``timeout`` seconds is stopped and retried once
+    with every mesh midpoint-subdivided (the same surface, the colours
+    interpolated), or without subdivision if it was subdivided (meshes under
+    20,000 vertices are subdivided once from the start).
+
+    All meshes are framed by the same box (the union of their bounds), so every
+    panel shows the same view at the same scale. The meshes are placed side by
+    side in one scene and drawn in a single ``render_to_image`` call: a second
+    frame from the same Open3D 0.20 offscreen renderer hangs on llvmpipe.
 
     Parameters
     ----------
@@ -179,7 +233,7 @@ def render_mesh_images(meshes, *, colors=None, size: int = 480, view=(0.0, 0.0, 
     colors : list of (n, 3) float arrays in [0, 1] or None, optional
         Per-vertex colours (flat grey where None).
     size : int
-        Image side in pixels.
+        Panel side in pixels.
     view : 3 floats
         Direction from the centre to the camera.
 
@@ -187,30 +241,39 @@ def render_mesh_images(meshes, *, colors=None, size: int = 480, view=(0.0, 0.0, 
     -------
     list of (size, size, 3) uint8 arrays
     """
-    o3d, rendering, r = _renderer(size)
-    centre, eye, up = _camera([np.asarray(v) for v, _ in meshes], np.asarray(view, float), fov)
-    mat = rendering.MaterialRecord()
-    mat.shader = "defaultLit"
-    colors = colors or [None] * len(meshes)
-    names = []
-    for k, ((v, f), c) in enumerate(zip(meshes, colors)):
-        m = o3d.geometry.TriangleMesh(o3d.utility.Vector3dVector(np.asarray(v, np.float64)),
-                                      o3d.utility.Vector3iVector(np.asarray(f, np.int32)))
-        m.compute_vertex_normals()
-        col = np.tile(_MESH_GREY, (len(v), 1)) if c is None else np.clip(np.asarray(c, np.float64), 0, 1)
-        m.vertex_colors = o3d.utility.Vector3dVector(col)
-        names.append(f"mesh{k}")
-        r.scene.add_geometry(names[-1], m, mat)
-    # after adding the geometry: Open3D sets the clip planes from the scene's bounds
-    r.setup_camera(fov, centre.astype(np.float32), eye.astype(np.float32), up.astype(np.float32))
-    # one scene, one geometry shown at a time (clearing and re-adding geometry between
-    # frames hangs Open3D 0.20's offscreen renderer on llvmpipe)
-    images = []
-    for name in names:
-        for other in names:
-            r.scene.show_geometry(other, other == name)
-        images.append(np.asarray(r.render_to_image()).copy())
-    return images
+    import multiprocessing as mp
+
+    if len(meshes) == 0:
+        raise ValueError("nothing to render")
+    meshes = [(np.asarray(v, np.float64), np.asarray(f, np.int64)) for v, f in meshes]
+    colors = None if colors is None else [None if c is None else np.asarray(c, np.float64) for c in colors]
+    timeout = RENDER_TIMEOUT if timeout is None else float(timeout)
+    ctx = mp.get_context("spawn")
+    last = "no attempt"
+    # small meshes hung more often than large ones: start them subdivided
+    first = 1 if max(len(v) for v, _ in meshes) < 20000 else 0
+    for subdivide in (first, 1 - first):
+        parent, child = ctx.Pipe(duplex=False)
+        proc = ctx.Process(target=_render_child, args=(child, meshes, colors, int(size), tuple(view), subdivide),
+                           daemon=True)
+        proc.start()
+        child.close()
+        try:
+            if parent.poll(timeout):
+                status, payload = parent.recv()
+                proc.join(10)
+                if status == "ok":
+                    return payload
+                raise RuntimeError(f"Open3D render failed: {payload}")
+            last = f"no frame after {timeout:g} s"
+        except EOFError:
+            last = f"the render process died (exit code {proc.exitcode})"
+        finally:
+            if proc.is_alive():
+                proc.kill()
+                proc.join()
+            parent.close()
+    raise RuntimeError(f"Open3D offscreen render failed twice ({last})")
 
 
 def render_mesh_panels(path: PathType, meshes, *, titles: Sequence[str] | None = None, scalar=None,
