@@ -19,7 +19,7 @@ noise of 0.5% of the bounding-box diagonal (``docs/meshes.md``):
 * bias correction (on with ``"refined"`` normals): the constant-fit IMLS
   surface of a curved shape lies outside it by about σ²κ/2. The same offset is
   estimated by projecting the smoothed mesh onto its own MLS surface and
-  subtracted (``x <- 2x - P(x)``).
+  subtracted (``x <- 2x - P(x)``), clipped to 0.25 σ per vertex.
 
 Method registry: :data:`METHODS` maps a name to a projection function with the
 signature of :func:`project_imls`; RIMLS plugs in as ``"rimls"``.
@@ -278,6 +278,8 @@ NORMAL_SCALE_EDGES = 4.0
 FIRST_SIGMA_EDGES = 2.0
 FIRST_ITERATIONS = 5
 REFINE_SCALE_EDGES = 2.0
+#: Largest bias correction, in units of sigma.
+BIAS_CLIP_SIGMA = 0.25
 
 
 def auto_parameters(vertices: ArrayLike, faces: ArrayLike) -> AutoParameters:
@@ -368,7 +370,13 @@ def smooth_arrays(vertices: ArrayLike, faces: ArrayLike, normals: ArrayLike | No
         log.info("bias correction: projecting the result onto its own MLS surface")
         again = project(out[keep], n2[keep], out[keep], sigma=sigma, iterations=iterations, **opts)
         fine = ~again.undefined
-        out[keep[fine]] = 2.0 * out[keep[fine]] - again.points[fine]
+        offset = out[keep[fine]] - again.points[fine]
+        # the estimate is first order: where P moves far (thin parts, sheets close to each
+        # other) it is not an offset of the surface any more; clip it
+        length = np.linalg.norm(offset, axis=1, keepdims=True)
+        limit = BIAS_CLIP_SIGMA * sigma
+        offset *= np.minimum(1.0, limit / np.maximum(length, 1e-300))
+        out[keep[fine]] += offset
     if info["undefined"]:
         log.info("%d vertices had no sample within %.4g and stayed where they were", info["undefined"],
                  cutoff * sigma)

@@ -220,7 +220,7 @@ def render_mesh_images(meshes, *, colors=None, size: int = 480, view=(0.0, 0.0, 
     that has not finished after ``timeout`` seconds is stopped and retried once
     with every mesh midpoint-subdivided (the same surface, the colours
     interpolated), or without subdivision if it was subdivided (meshes under
-    20,000 vertices are subdivided once from the start).
+    200,000 vertices are subdivided once from the start).
 
     All meshes are framed by the same box (the union of their bounds), so every
     panel shows the same view at the same scale. The meshes are placed side by
@@ -251,7 +251,7 @@ def render_mesh_images(meshes, *, colors=None, size: int = 480, view=(0.0, 0.0, 
     ctx = mp.get_context("spawn")
     last = "no attempt"
     # small meshes hung more often than large ones: start them subdivided
-    first = 1 if max(len(v) for v, _ in meshes) < 20000 else 0
+    first = 1 if max(len(v) for v, _ in meshes) < 200_000 else 0
     for subdivide in (first, 1 - first):
         parent, child = ctx.Pipe(duplex=False)
         proc = ctx.Process(target=_render_child, args=(child, meshes, colors, int(size), tuple(view), subdivide),

@@ -100,6 +100,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("-o", "--output", required=True, help="output table (.csv)")
     p.add_argument("--json", default=None, help="output table as JSON (default: OUTPUT with .json)")
     p.add_argument("--chart", default=None, help="bar chart image (default: OUTPUT with .png)")
+    p.add_argument("--title", default=None, help="name of the mesh in the chart's title (default: INPUT's stem)")
     p.set_defaults(func=run_compare)
 
     p = sub.add_parser("render", formatter_class=_FMT,
@@ -253,7 +254,7 @@ def run_compare(args) -> int:
     chart = Path(args.chart) if args.chart else out.with_suffix(".png")
     write_table(out, json_path, rows, meta=dict(input=str(args.input), clean=args.clean,
                                                  reference="clean" if clean is not None else "input"))
-    plot_compare(chart, rows, title=f"{Path(args.input).stem}: error against the "
+    plot_compare(chart, rows, title=f"{args.title or Path(args.input).stem}: error against the "
                                     f"{'clean mesh' if clean is not None else 'input'}")
     for r in rows:
         log.info("%-22s surface RMS %.3g  Hausdorff %.3g  normal error %.2f deg", r["method"], r["surface_rms"],

@@ -95,7 +95,7 @@ rule render_smoothing:
         "../envs/mlspipe.yaml"
     shell:
         "mlspipe render {input.noisy} {input.smoothed} {params.error} --size {params.size} --view={params.view}"
-        " --titles 'input,smoothed (sigma {wildcards.msigma}, {wildcards.miters} iterations)'"
+        " --titles 'input,smoothed (sigma {wildcards.msigma}; {wildcards.miters} iterations)'"
         " --title '{wildcards.mesh}' -o {output.figure} 2> {log}"
 
 
@@ -127,4 +127,4 @@ rule compare_meshes:
     shell:
         "mlspipe compare {input.noisy} {params.args} --meshlab '{params.filters}'"
         " --filter-scale {params.filter_scale} -o {output.table} --json {output.json}"
-        " --chart {output.chart} 2> {log}"
+        " --chart {output.chart} --title '{wildcards.mesh}' 2> {log}"
