@@ -187,10 +187,11 @@ class IMLSSurface:
             Projection steps (>= 0).
         margin : float, optional
             Distance a query may move before it is searched again
-            (default ``sigma / 2``).
+            (default ``sigma / 4``).
         cell : float, optional
-            Side of the query cells (default ``1.5 * sigma``; larger cells search
-            less but test more candidates per step).
+            Side of the query cells (default ``2 * sigma``; larger cells search
+            less but test more candidates per query). The defaults were the fastest
+            of cell 1.5/2/3 sigma x margin 0.25/0.5 sigma on the bunny benchmark.
         target_pairs : int
             Candidate pairs per chunk (memory bound, 16 bytes each).
         progress : bool
@@ -206,8 +207,8 @@ class IMLSSurface:
         iterations = int(iterations)
         if iterations < 0:
             raise ValueError(f"iterations must be >= 0, got {iterations}")
-        margin = 0.5 * self.sigma if margin is None else positive(margin, "margin")
-        cell = 1.5 * self.sigma if cell is None else positive(cell, "cell")
+        margin = 0.25 * self.sigma if margin is None else positive(margin, "margin")
+        cell = 2.0 * self.sigma if cell is None else positive(cell, "cell")
         out = q.copy()
         m = q.shape[0]
         undefined = np.zeros(m, dtype=bool)
