@@ -16,7 +16,7 @@ from ._typing import ArrayLike, BoolArray, FloatArray
 from ._validate import as_points, positive, unit_normals
 from .kernels import imls as _imls
 
-__all__ = ["IMLSSurface", "MLSResult"]
+__all__ = ["IMLSSurface", "MLSResult", "RIMLSSurface", "Projection"]
 
 log = logging.getLogger(__name__)
 
@@ -142,3 +142,281 @@ class IMLSSurface:
             if v.ndim != 1 or v.size < 2 or not np.all(np.diff(v) > 0):
                 raise ValueError(f"{name} must be a strictly increasing 1D array of >= 2 values")
         return _imls.imls_grid(xs, ys, self.points, self.normals, sigma=self.sigma, cutoff=self.cutoff)
+
+
+# --- RIMLS ---------------------------------------------------------------------------
+
+
+class Projection(NamedTuple):
+    """Result of projecting points onto an MLS surface.
+
+    Attributes
+    ----------
+    positions : (m, d) float64 ndarray
+        Projected points; undefined queries keep their input position.
+    gradient : (m, d) float64 ndarray
+        grad f at the last evaluated position (0 where undefined).
+    defined : (m,) bool ndarray
+        False where the surface was undefined at the query or became undefined on
+        the way (no sample within reach); such points are left where they were.
+    converged : (m,) bool ndarray
+        True where the last step was at most the tolerance (always False with
+        ``tol = 0``, where every defined point makes ``max_iters`` steps).
+    iterations : (m,) int32 ndarray
+        Projection steps taken.
+    """
+
+    positions: FloatArray
+    gradient: FloatArray
+    defined: BoolArray
+    converged: BoolArray
+    iterations: np.ndarray
+
+
+_KERNELS = ("gaussian", "meshlab")
+_STEPS = ("gradient", "normalized")
+
+
+class RIMLSSurface:
+    r"""Robust implicit MLS surface (RIMLS, Öztireli, Guennebaud, Gross 2009).
+
+    IMLS with iteratively reweighted refits: at each query, samples whose normal
+    disagrees with the current gradient (weight ``exp(-|n_i - grad f|^2 / sigma_n^2)``)
+    or whose offset disagrees with the current value (weight
+    ``exp(-((g_i - f) / (sigma_r s_i))^2)``) lose influence, which keeps sharp
+    features and ignores outliers. See :mod:`mlspipe.kernels.rimls` and ``docs/rimls.md``.
+
+    Parameters
+    ----------
+    points : (n, d) array_like
+        Sample positions, ``d`` = 2 or 3.
+    normals : (n, d) array_like
+        Sample normals; renormalised to unit length (zero-length rows are an error).
+    kernel : {'gaussian', 'meshlab'}, optional
+        ``'gaussian'`` (default): ``phi = exp(-r^2/sigma^2)`` with one global
+        ``sigma``, cut at ``cutoff * sigma``. ``'meshlab'``: MeshLab's compact
+        ``phi_i = (1 - r^2/R_i^2)^4`` with a radius per sample,
+        ``R_i = filter_scale * h_i`` and ``h_i = d_k / 2`` (``d_k``: distance to the
+        ``radius_neighbors``-th nearest sample, itself included).
+    sigma : float, optional
+        Gaussian width. Default: ``sigma_spacing`` times the mean sample spacing
+        ``mean(h_i)`` (so the default needs no tuning per data set).
+    sigma_spacing : float, optional
+        Factor of the default ``sigma`` (default 1.5).
+    cutoff : float, optional
+        Gaussian support in units of ``sigma`` (default 3).
+    filter_scale : float, optional
+        MeshLab's FilterScale, support radius in units of ``h_i`` (default 2,
+        MeshLab's default).
+    radius_neighbors : int, optional
+        ``k`` of the per-sample radius (default 16, as MeshLab).
+    sigma_n : float, optional
+        Width of the normal weight, on the distance between unit vectors
+        (default 0.75, MeshLab's; 0.5 sharp ... 2 smooth; ``inf`` drops it).
+    sigma_r : float, optional
+        Width of the residual weight, relative to the kernel scale (``sigma`` for
+        the Gaussian, ``R_i`` for the MeshLab kernel). 0 (default) or ``inf``
+        drops the residual weight, as MeshLab does; the paper suggests about 0.5.
+    max_refit : int, optional
+        Fits per evaluation at most, the first unweighted fit included (default 3).
+    refit_threshold : float, optional
+        Refitting stops when ``|grad f_k - grad f_{k-1}|^2`` is at most this
+        (default 1e-3, MeshLab's).
+    max_iters : int, optional
+        Projection steps per point at most (default 15, MeshLab's MaxProjectionIters).
+    tol : float, optional
+        Projection stops when a step is at most ``tol`` long. Default ``1e-9``
+        times the median support radius: well below any visible change, and
+        most points stop after 3-5 steps. 0 makes every point take ``max_iters``
+        steps, exactly as MeshLab (whose ProjectionAccuracy has no effect).
+    step : {'gradient', 'normalized'}, optional
+        ``'gradient'`` (default, the paper's): ``x - f grad f``; ``'normalized'``
+        (MeshLab's): ``x - f grad f / |grad f|``.
+
+    Notes
+    -----
+    **MeshLab-compatible preset** (:meth:`meshlab`): ``kernel='meshlab'``,
+    ``filter_scale=2``, ``sigma_n=0.75``, ``sigma_r=0``, ``max_refit=3``,
+    ``max_iters=15``, ``step='normalized'``: the algorithm of PyMeshLab's
+    ``compute_mls_projection_rimls`` with its defaults (``tests/test_rimls_meshlab.py``
+    checks the agreement on the pymeshlab bunny).
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> t = np.linspace(0, 2 * np.pi, 200, endpoint=False)
+    >>> circle = np.c_[np.cos(t), np.sin(t)]
+    >>> surf = RIMLSSurface(circle, circle, sigma=0.1)
+    >>> p = surf.project(np.array([[1.05, 0.0]]))
+    >>> bool(abs(np.linalg.norm(p.positions[0]) - 1.0) < 1e-2), p.defined.tolist()
+    (True, [True])
+    """
+
+    def __init__(self, points: ArrayLike, normals: ArrayLike, *, kernel: str = "gaussian",
+                 sigma: float | None = None, sigma_spacing: float = 1.5, cutoff: float = 3.0,
+                 filter_scale: float = 2.0, radius_neighbors: int = 16, sigma_n: float = 0.75,
+                 sigma_r: float = 0.0, max_refit: int = 3, refit_threshold: float = 1e-3, max_iters: int = 15,
+                 tol: float | None = None, step: str = "gradient"):
+        from .kernels import rimls as _rimls
+
+        self.points = as_points(points, "points")
+        self.normals = unit_normals(normals, "normals", shape=self.points.shape)
+        self.dim = self.points.shape[1]
+        if kernel not in _KERNELS:
+            raise ValueError(f"kernel must be one of {', '.join(_KERNELS)}, got {kernel!r}")
+        if step not in _STEPS:
+            raise ValueError(f"step must be one of {', '.join(_STEPS)}, got {step!r}")
+        if int(radius_neighbors) != radius_neighbors or radius_neighbors < 1:
+            raise ValueError(f"radius_neighbors must be an integer >= 1, got {radius_neighbors!r}")
+        self.sigma_n = _positive_or_inf(sigma_n, "sigma_n")
+        self.sigma_r = float(sigma_r)
+        if not (self.sigma_r >= 0):
+            raise ValueError(f"sigma_r must be >= 0 (0 or inf drops the residual weight), got {sigma_r!r}")
+        self.max_refit = _int_at_least(max_refit, 1, "max_refit")
+        self.refit_threshold = float(refit_threshold)
+        if not (np.isfinite(self.refit_threshold) and self.refit_threshold >= 0):
+            raise ValueError(f"refit_threshold must be a finite number >= 0, got {refit_threshold!r}")
+        self.max_iters = _int_at_least(max_iters, 1, "max_iters")
+        self.kernel = kernel
+        self.step = step
+        self.cutoff = positive(cutoff, "cutoff")
+        self.filter_scale = positive(filter_scale, "filter_scale")
+        self.radius_neighbors = int(radius_neighbors)
+        n = self.points.shape[0]
+        need_h = kernel == "meshlab" or sigma is None
+        #: (n,) per-sample radius h_i = d_k / 2 (MeshLab's), or None if not needed
+        self.radius = _rimls.meshlab_radius(self.points, self.radius_neighbors) if need_h else None
+        if kernel == "gaussian":
+            self.sigma = (positive(sigma_spacing, "sigma_spacing") * float(self.radius.mean()) if sigma is None
+                          else positive(sigma, "sigma"))
+            if not self.sigma > 0:
+                raise ValueError("sigma from the sample spacing is 0 (all samples coincide); give sigma")
+            support = np.full(n, self.cutoff * self.sigma)
+            scale = np.full(n, self.sigma)
+            kind = _rimls.GAUSSIAN
+        else:
+            self.sigma = None
+            support = self.filter_scale * self.radius
+            if not np.all(support > 0):
+                raise ValueError("some samples have a zero MeshLab radius (more than radius_neighbors "
+                                 "coincident points); remove duplicates or raise radius_neighbors")
+            scale = support
+            kind = _rimls.COMPACT
+        #: (n,) support radius of each sample's kernel
+        self.support = support
+        self.tol = (1e-9 * float(np.median(support)) if tol is None else float(tol))
+        if not (np.isfinite(self.tol) and self.tol >= 0):
+            raise ValueError(f"tol must be a finite number >= 0, got {tol!r}")
+        self._grid = _rimls.prepare_samples(self.points, self.normals, support, scale, kind=kind)
+
+    @classmethod
+    def meshlab(cls, points: ArrayLike, normals: ArrayLike, **overrides) -> "RIMLSSurface":
+        """The MeshLab-compatible preset (PyMeshLab ``compute_mls_projection_rimls`` defaults).
+
+        ``kernel='meshlab'``, ``filter_scale=2``, ``sigma_n=0.75``, ``sigma_r=0``,
+        ``max_refit=3``, ``max_iters=15``, ``step='normalized'``; any of them (and
+        ``tol``) can be overridden by keyword.
+        """
+        options = dict(kernel="meshlab", filter_scale=2.0, sigma_n=0.75, sigma_r=0.0, max_refit=3,
+                       max_iters=15, step="normalized")
+        options.update(overrides)
+        return cls(points, normals, **options)
+
+    def _options(self):
+        return dict(sigma_n=self.sigma_n, sigma_r=self.sigma_r, refit_threshold=self.refit_threshold,
+                    min_refit=1, max_refit=self.max_refit)
+
+    def __call__(self, queries: ArrayLike, *, gradient: bool = True) -> MLSResult:
+        """Evaluate f (and grad f) at arbitrary query points.
+
+        Parameters
+        ----------
+        queries : (m, d) array_like
+            Query points, same dimension as the samples.
+        gradient : bool, optional
+            Also return grad f (default True).
+
+        Returns
+        -------
+        MLSResult
+            ``value`` and ``gradient`` are 0 where ``defined`` is False.
+        """
+        from .kernels import rimls as _rimls
+
+        q = as_points(queries, "queries", dims=(self.dim,), min_rows=0)
+        f, g, ok = _rimls.rimls_eval(q, self._grid, **self._options())
+        return MLSResult(f, g if gradient else None, ok)
+
+    def project(self, queries: ArrayLike, *, max_iters: int | None = None, tol: float | None = None,
+                step: str | None = None) -> Projection:
+        """Project points onto the zero set of f (each step refits at the new position).
+
+        Parameters
+        ----------
+        queries : (m, d) array_like
+            Points to project.
+        max_iters, tol, step : optional
+            Override the surface's settings for this call.
+
+        Returns
+        -------
+        Projection
+        """
+        from .kernels import rimls as _rimls
+
+        q = as_points(queries, "queries", dims=(self.dim,), min_rows=0)
+        iters = self.max_iters if max_iters is None else _int_at_least(max_iters, 1, "max_iters")
+        tol = self.tol if tol is None else float(tol)
+        if not (np.isfinite(tol) and tol >= 0):
+            raise ValueError(f"tol must be a finite number >= 0, got {tol!r}")
+        step = self.step if step is None else step
+        if step not in _STEPS:
+            raise ValueError(f"step must be one of {', '.join(_STEPS)}, got {step!r}")
+        code = _rimls.STEP_GRADIENT if step == "gradient" else _rimls.STEP_NORMALIZED
+        pos, _, g, status, it = _rimls.rimls_project(q, self._grid, max_iters=iters, tol=tol, step=code,
+                                                     **self._options())
+        undefined = status == _rimls.UNDEFINED
+        if undefined.any():
+            log.info("%d of %d points have no sample within reach: left where they were",
+                     int(undefined.sum()), len(q))
+        return Projection(pos, g, ~undefined, status == _rimls.OK, it)
+
+    def grid(self, x: ArrayLike, y: ArrayLike) -> tuple[FloatArray, BoolArray]:
+        """Evaluate f on the regular 2D grid ``x`` × ``y`` (2D samples only).
+
+        RIMLS is not separable, so every node is evaluated as a query.
+
+        Parameters
+        ----------
+        x : (W,) array_like
+        y : (H,) array_like
+            Strictly increasing node coordinates.
+
+        Returns
+        -------
+        f : (H, W) float64 ndarray
+            ``f[j, i] = f(x[i], y[j])``, 0 where undefined.
+        defined : (H, W) bool ndarray
+        """
+        if self.dim != 2:
+            raise ValueError(f"grid evaluation needs 2D samples, these are {self.dim}D")
+        xs, ys = (np.asarray(v, dtype=np.float64) for v in (x, y))
+        for name, v in (("x", xs), ("y", ys)):
+            if v.ndim != 1 or v.size < 2 or not np.all(np.diff(v) > 0):
+                raise ValueError(f"{name} must be a strictly increasing 1D array of >= 2 values")
+        gx, gy = np.meshgrid(xs, ys)
+        res = self(np.c_[gx.ravel(), gy.ravel()], gradient=False)
+        return res.value.reshape(gy.shape), res.defined.reshape(gy.shape)
+
+
+def _positive_or_inf(value: float, name: str) -> float:
+    v = float(value)
+    if not v > 0:
+        raise ValueError(f"{name} must be > 0 (inf drops the weight), got {value!r}")
+    return v
+
+
+def _int_at_least(value, low: int, name: str) -> int:
+    if int(value) != value or int(value) < low:
+        raise ValueError(f"{name} must be an integer >= {low}, got {value!r}")
+    return int(value)

@@ -1,0 +1,243 @@
+r"""A uniform cell grid over 3D points, built and searched in numba.
+
+The RIMLS kernels need, per query and per projection step, the samples whose own
+support ball contains the query. Open3D's KD-tree costs 60-200 ns per neighbour
+pair here, more than the whole RIMLS evaluation; a counting-sorted uniform grid
+with the cell size of the largest search radius answers the same question with a
+scan of 3 x 3 x 3 cells, a few ns per candidate, inside the compiled loops.
+
+A grid is the tuple ``(lo, cell, dims, start, order)``:
+
+``lo`` (3,) float64
+    Corner of cell (0, 0, 0).
+``cell`` float
+    Edge length of the cubic cells.
+``dims`` (3,) int64
+    Number of cells along each axis.
+``start`` (ncells + 1,) int64
+    Points of linear cell ``c = i + dims[0] * (j + dims[1] * k)`` are
+    ``order[start[c]:start[c + 1]]``.
+``order`` (n,) int64
+    Point indices sorted by cell.
+
+2D points are handled by the callers with a zero third coordinate (one layer of
+cells in z).
+"""
+
+from __future__ import annotations
+
+import math
+
+import numba
+import numpy as np
+
+from .._typing import FloatArray
+
+__all__ = ["build_grid", "knn_sqdist", "knn_cell_size"]
+
+# Dense cell tables are capped at this many cells per point (plus a floor): beyond
+# that the cell is enlarged, which only adds candidates, never loses neighbours.
+_CELLS_PER_POINT = 4
+_MIN_CELLS = 1 << 16
+
+
+@numba.njit(cache=True)
+def _cell_coord(x, lo, cell, dim):
+    """Integer cell coordinate of ``x`` along one axis, clamped to [-1, dim]."""
+    t = (x - lo) / cell
+    if t < 0.0:
+        return -1
+    if t >= dim:
+        return dim
+    return int(t)
+
+
+@numba.njit(cache=True)
+def _counting_sort(points, lo, cell, dims):
+    n = points.shape[0]
+    ncell = dims[0] * dims[1] * dims[2]
+    cid = np.empty(n, np.int64)
+    counts = np.zeros(ncell + 1, np.int64)
+    for p in range(n):
+        i = min(max(_cell_coord(points[p, 0], lo[0], cell, dims[0]), 0), dims[0] - 1)
+        j = min(max(_cell_coord(points[p, 1], lo[1], cell, dims[1]), 0), dims[1] - 1)
+        k = min(max(_cell_coord(points[p, 2], lo[2], cell, dims[2]), 0), dims[2] - 1)
+        c = i + dims[0] * (j + dims[1] * k)
+        cid[p] = c
+        counts[c + 1] += 1
+    for c in range(ncell):
+        counts[c + 1] += counts[c]
+    start = counts.copy()
+    fill = counts[:-1].copy()
+    order = np.empty(n, np.int64)
+    for p in range(n):
+        c = cid[p]
+        order[fill[c]] = p
+        fill[c] += 1
+    return start, order
+
+
+def build_grid(points: FloatArray, cell: float):
+    """Counting-sort ``points`` (n, 3) into cubic cells of edge ``cell`` (or larger).
+
+    Returns
+    -------
+    lo, cell, dims, start, order
+        See the module docstring. ``cell`` may come back larger than asked when
+        the dense table would exceed ``4 n`` cells.
+    """
+    points = np.ascontiguousarray(points, np.float64)
+    n = points.shape[0]
+    lo = points.min(axis=0)
+    span = points.max(axis=0) - lo
+    cell = float(cell)
+    if not (np.isfinite(cell) and cell > 0):
+        raise ValueError(f"cell must be a finite number > 0, got {cell!r}")
+    cap = max(_CELLS_PER_POINT * n, _MIN_CELLS)
+    while True:
+        dims = np.floor(span / cell).astype(np.int64) + 1
+        if int(np.prod(dims)) <= cap:
+            break
+        cell *= 1.25 * (float(np.prod(dims)) / cap) ** (1.0 / 3.0)
+    start, order = _counting_sort(points, lo, cell, dims)
+    return lo, cell, dims, start, order
+
+
+@numba.njit(cache=True)
+def _occupied(points, lo, cell, dims):
+    ncell = dims[0] * dims[1] * dims[2]
+    seen = np.zeros(ncell, np.bool_)
+    m = 0
+    for p in range(points.shape[0]):
+        i = min(max(_cell_coord(points[p, 0], lo[0], cell, dims[0]), 0), dims[0] - 1)
+        j = min(max(_cell_coord(points[p, 1], lo[1], cell, dims[1]), 0), dims[1] - 1)
+        k = min(max(_cell_coord(points[p, 2], lo[2], cell, dims[2]), 0), dims[2] - 1)
+        c = i + dims[0] * (j + dims[1] * k)
+        if not seen[c]:
+            seen[c] = True
+            m += 1
+    return m
+
+
+def knn_cell_size(points: FloatArray, k: int) -> float:
+    """A cell edge that holds about ``k`` points per occupied cell (a few O(n) passes).
+
+    Only a speed hint for :func:`knn_sqdist`, which is exact for any cell size.
+    """
+    points = np.ascontiguousarray(points, np.float64)
+    n = points.shape[0]
+    lo = points.min(axis=0)
+    span = points.max(axis=0) - lo
+    extent = float(span.max())
+    if extent == 0.0 or n <= k:
+        return max(extent, 1.0)
+    # intrinsic dimension: 3 minus the number of flat axes, at least 1
+    flat = int(np.sum(span <= 1e-12 * extent))
+    dim = max(1, 3 - flat)
+    cell = extent * (k / n) ** (1.0 / dim)
+    cap = max(_CELLS_PER_POINT * n, _MIN_CELLS)
+    for _ in range(3):
+        dims = np.floor(span / cell).astype(np.int64) + 1
+        if int(np.prod(dims)) > cap:
+            cell *= 1.25 * (float(np.prod(dims)) / cap) ** (1.0 / 3.0)
+            continue
+        per_cell = n / _occupied(points, lo, cell, dims)
+        # points per occupied cell grow like cell**d on a d-dimensional set; assume 2
+        cell *= min(4.0, max(0.25, (k / per_cell) ** 0.5))
+    return cell
+
+
+@numba.njit(cache=True)
+def _scan_knn(spts, s0, s1, x0, x1, x2, best, found, k):
+    """Insert the cell-sorted points spts[s0:s1] into the sorted k-best list; return the new count."""
+    for s in range(s0, s1):
+        d0 = spts[s, 0] - x0
+        d1 = spts[s, 1] - x1
+        d2 = spts[s, 2] - x2
+        r2 = d0 * d0 + d1 * d1 + d2 * d2
+        if found < k:
+            pos = found
+            found += 1
+        elif r2 < best[k - 1]:
+            pos = k - 1
+        else:
+            continue
+        while pos > 0 and best[pos - 1] > r2:
+            best[pos] = best[pos - 1]
+            pos -= 1
+        best[pos] = r2
+    return found
+
+
+@numba.njit(parallel=True, cache=True)
+def _knn_kernel(spts, k, lo, cell, dims, start, nblocks, out):
+    # queries are the points themselves, visited in cell order (cache friendly)
+    n = spts.shape[0]
+    for b in numba.prange(nblocks):
+        best = np.empty(k)  # ascending squared distances
+        for q in range(b * n // nblocks, (b + 1) * n // nblocks):
+            x0 = spts[q, 0]
+            x1 = spts[q, 1]
+            x2 = spts[q, 2]
+            ci = min(max(_cell_coord(x0, lo[0], cell, dims[0]), 0), dims[0] - 1)
+            cj = min(max(_cell_coord(x1, lo[1], cell, dims[1]), 0), dims[1] - 1)
+            ck = min(max(_cell_coord(x2, lo[2], cell, dims[2]), 0), dims[2] - 1)
+            found = 0
+            ring = 0
+            maxring = dims[0] + dims[1] + dims[2]
+            while True:
+                # the cells at Chebyshev distance exactly `ring` from (ci, cj, ck)
+                i0 = max(ci - ring, 0)
+                i1 = min(ci + ring, dims[0] - 1)
+                for kk in range(max(ck - ring, 0), min(ck + ring, dims[2] - 1) + 1):
+                    for jj in range(max(cj - ring, 0), min(cj + ring, dims[1] - 1) + 1):
+                        row = dims[0] * (jj + dims[1] * kk)
+                        if abs(kk - ck) == ring or abs(jj - cj) == ring:
+                            found = _scan_knn(spts, start[row + i0], start[row + i1 + 1],
+                                              x0, x1, x2, best, found, k)
+                        else:
+                            if ci - ring >= 0:
+                                c = row + ci - ring
+                                found = _scan_knn(spts, start[c], start[c + 1], x0, x1, x2,
+                                                  best, found, k)
+                            if ring > 0 and ci + ring <= dims[0] - 1:
+                                c = row + ci + ring
+                                found = _scan_knn(spts, start[c], start[c + 1], x0, x1, x2,
+                                                  best, found, k)
+                # every point closer to x than the boundary of the scanned block of cells
+                # has been seen: that distance is at least ring * cell
+                reach = min(x0 - (lo[0] + (ci - ring) * cell), lo[0] + (ci + ring + 1) * cell - x0,
+                            x1 - (lo[1] + (cj - ring) * cell), lo[1] + (cj + ring + 1) * cell - x1,
+                            x2 - (lo[2] + (ck - ring) * cell), lo[2] + (ck + ring + 1) * cell - x2)
+                if (found == k and best[k - 1] <= reach * reach) or ring > maxring:
+                    break
+                ring += 1
+            out[q] = best[found - 1] if found > 0 else 0.0
+
+
+def knn_sqdist(points: FloatArray, k: int) -> FloatArray:
+    """Squared distance from each point to its ``k``-th nearest point, itself included.
+
+    Exact (rings of cells are scanned until the ``k``-th distance is certain); if
+    there are fewer than ``k`` points, the farthest one is used.
+
+    Parameters
+    ----------
+    points : (n, 3) float64 ndarray
+    k : int
+        Number of neighbours counting the point itself (MeshLab uses 16).
+
+    Returns
+    -------
+    (n,) float64 ndarray
+    """
+    points = np.ascontiguousarray(points, np.float64)
+    n = points.shape[0]
+    k = int(min(k, n))
+    lo, cell, dims, start, order = build_grid(points, knn_cell_size(points, k))
+    spts = np.ascontiguousarray(points[order])
+    sorted_out = np.empty(n)
+    _knn_kernel(spts, k, lo, cell, dims, start, max(1, min(n, 8 * numba.get_num_threads())), sorted_out)
+    out = np.empty(n)
+    out[order] = sorted_out
+    return out
