@@ -16,7 +16,8 @@ from ._typing import ArrayLike, BoolArray, FloatArray
 from ._validate import as_points, positive, unit_normals
 from .kernels import imls as _imls
 
-__all__ = ["IMLSSurface", "MLSResult", "RIMLSSurface", "Projection"]
+__all__ = ["IMLSSurface", "MLSResult", "RIMLSSurface", "Projection", "filter_normals", "rimls_smooth",
+           "MESHLAB_RIMLS"]
 
 log = logging.getLogger(__name__)
 
@@ -200,9 +201,11 @@ class RIMLSSurface:
         ``radius_neighbors``-th nearest sample, itself included).
     sigma : float, optional
         Gaussian width. Default: ``sigma_spacing`` times the mean sample spacing
-        ``mean(h_i)`` (so the default needs no tuning per data set).
+        (:func:`~mlspipe.kernels.rimls.mean_spacing`: ``2 d_16 / 16`` on 2D curves,
+        ``d_16 sqrt(pi / 16)`` on 3D surfaces), so the default needs no tuning per
+        data set.
     sigma_spacing : float, optional
-        Factor of the default ``sigma`` (default 1.5).
+        Factor of the default ``sigma`` (default 2).
     cutoff : float, optional
         Gaussian support in units of ``sigma`` (default 3).
     filter_scale : float, optional
@@ -212,11 +215,12 @@ class RIMLSSurface:
         ``k`` of the per-sample radius (default 16, as MeshLab).
     sigma_n : float, optional
         Width of the normal weight, on the distance between unit vectors
-        (default 0.75, MeshLab's; 0.5 sharp ... 2 smooth; ``inf`` drops it).
+        (default 0.4; MeshLab's default is 0.75, "0.5 sharp ... 2 smooth"; ``inf``
+        drops it).
     sigma_r : float, optional
         Width of the residual weight, relative to the kernel scale (``sigma`` for
-        the Gaussian, ``R_i`` for the MeshLab kernel). 0 (default) or ``inf``
-        drops the residual weight, as MeshLab does; the paper suggests about 0.5.
+        the Gaussian, ``R_i`` for the MeshLab kernel); default 0.5, as the paper
+        suggests. 0 or ``inf`` drops the residual weight, as MeshLab does.
     max_refit : int, optional
         Fits per evaluation at most, the first unweighted fit included (default 3).
     refit_threshold : float, optional
@@ -253,9 +257,9 @@ class RIMLSSurface:
     """
 
     def __init__(self, points: ArrayLike, normals: ArrayLike, *, kernel: str = "gaussian",
-                 sigma: float | None = None, sigma_spacing: float = 1.5, cutoff: float = 3.0,
-                 filter_scale: float = 2.0, radius_neighbors: int = 16, sigma_n: float = 0.75,
-                 sigma_r: float = 0.0, max_refit: int = 3, refit_threshold: float = 1e-3, max_iters: int = 15,
+                 sigma: float | None = None, sigma_spacing: float = 2.0, cutoff: float = 3.0,
+                 filter_scale: float = 2.0, radius_neighbors: int = 16, sigma_n: float = 0.4,
+                 sigma_r: float = 0.5, max_refit: int = 3, refit_threshold: float = 1e-3, max_iters: int = 15,
                  tol: float | None = None, step: str = "gradient"):
         from .kernels import rimls as _rimls
 
@@ -283,11 +287,13 @@ class RIMLSSurface:
         self.filter_scale = positive(filter_scale, "filter_scale")
         self.radius_neighbors = int(radius_neighbors)
         n = self.points.shape[0]
-        need_h = kernel == "meshlab" or sigma is None
-        #: (n,) per-sample radius h_i = d_k / 2 (MeshLab's), or None if not needed
-        self.radius = _rimls.meshlab_radius(self.points, self.radius_neighbors) if need_h else None
+        k = min(self.radius_neighbors, n)
+        #: (n,) per-sample radius h_i = 2 sqrt(d_k^2 / k) (MeshLab's; d_16 / 2)
+        self.radius = _rimls.meshlab_radius(self.points, k)
+        #: mean sample spacing estimated from d_k (see ``sigma``)
+        self.spacing = _rimls.mean_spacing(self.points, k, dk=self.radius * np.sqrt(k) / 2.0)
         if kernel == "gaussian":
-            self.sigma = (positive(sigma_spacing, "sigma_spacing") * float(self.radius.mean()) if sigma is None
+            self.sigma = (positive(sigma_spacing, "sigma_spacing") * self.spacing if sigma is None
                           else positive(sigma, "sigma"))
             if not self.sigma > 0:
                 raise ValueError("sigma from the sample spacing is 0 (all samples coincide); give sigma")
@@ -317,8 +323,7 @@ class RIMLSSurface:
         ``max_refit=3``, ``max_iters=15``, ``step='normalized'``; any of them (and
         ``tol``) can be overridden by keyword.
         """
-        options = dict(kernel="meshlab", filter_scale=2.0, sigma_n=0.75, sigma_r=0.0, max_refit=3,
-                       max_iters=15, step="normalized")
+        options = dict(MESHLAB_RIMLS)
         options.update(overrides)
         return cls(points, normals, **options)
 
@@ -420,3 +425,113 @@ def _int_at_least(value, low: int, name: str) -> int:
     if int(value) != value or int(value) < low:
         raise ValueError(f"{name} must be an integer >= {low}, got {value!r}")
     return int(value)
+
+
+def filter_normals(points: ArrayLike, normals: ArrayLike, *, sigma: float | None = None,
+                   sigma_spacing: float = 2.5, sigma_n: float = 0.25, iterations: int = 3) -> FloatArray:
+    """Denoise sample normals without rounding sharp edges (bilateral filter on the points).
+
+    Each pass averages every normal with its neighbours' normals, weighted by
+    ``exp(-|p_i - p_j|^2 / sigma^2) exp(-|n_i - n_j|^2 / sigma_n^2)``; normals from
+    the other side of a sharp edge hardly count (:func:`mlspipe.kernels.rimls.bilateral_normals`).
+
+    Parameters
+    ----------
+    points : (n, d) array_like
+    normals : (n, d) array_like
+        Renormalised to unit length.
+    sigma : float, optional
+        Spatial width; default ``sigma_spacing`` times the mean sample spacing.
+    sigma_spacing : float, optional
+        Factor of the default ``sigma`` (default 2.5).
+    sigma_n : float, optional
+        Width on the distance between unit normals (default 0.25, about 14°).
+    iterations : int, optional
+        Passes (default 3).
+
+    Returns
+    -------
+    (n, d) float64 ndarray
+        Unit normals.
+    """
+    from .kernels import rimls as _rimls
+
+    p = as_points(points, "points")
+    n = unit_normals(normals, "normals", shape=p.shape)
+    if sigma is None:
+        sigma = positive(sigma_spacing, "sigma_spacing") * _rimls.mean_spacing(p, min(16, len(p)))
+        if not sigma > 0:
+            raise ValueError("the sample spacing is 0 (all samples coincide); give sigma")
+    sigma = positive(sigma, "sigma")
+    sigma_n = positive(sigma_n, "sigma_n")
+    iterations = _int_at_least(iterations, 0, "iterations")
+    return _rimls.bilateral_normals(p, n, sigma=sigma, sigma_n=sigma_n, iterations=iterations)
+
+
+def rimls_smooth(vertices: ArrayLike, normals: ArrayLike, *, iterations: int = 1, max_iters: int | None = None,
+                 normal_filter: bool | dict = True, **options) -> tuple[FloatArray, Projection]:
+    """Feature-preserving smoothing: project vertices onto the RIMLS surface of themselves.
+
+    The surface is built once from the *input* vertices and normals (after the
+    normal pre-filter, if on); each of the ``iterations`` passes projects the
+    current vertices onto it with at most ``max_iters`` steps per vertex. This is
+    the entry point for ``mlspipe smooth --method rimls`` (``--iterations`` are the
+    passes, ``--max-iters`` the steps per vertex within one pass).
+
+    Parameters
+    ----------
+    vertices : (n, 3) array_like
+        Mesh vertices (or any oriented point set, 2D or 3D).
+    normals : (n, 3) array_like
+        Their normals (the mesh's own vertex normals), renormalised.
+    iterations : int, optional
+        Passes over the vertices (default 1; more passes only matter when a
+        pass stops before convergence).
+    max_iters : int, optional
+        Projection steps per vertex and pass (default: the surface's, 15).
+    normal_filter : bool or dict, optional
+        Denoise the normals with :func:`filter_normals` first (default True);
+        a dict passes its options. False uses the normals as given, as MeshLab does.
+    **options
+        :class:`RIMLSSurface` keyword options (kernel, sigma, sigma_n, sigma_r, ...).
+        With the defaults no parameter depends on the mesh: every length scales
+        with its mean sample spacing.
+
+    Returns
+    -------
+    vertices : (n, d) float64 ndarray
+        Smoothed positions; vertices with no sample within reach stay put.
+    last : Projection
+        The last pass's projection (``defined``, ``converged``, ``iterations``,
+        ``gradient`` usable as new normals).
+
+    Examples
+    --------
+    MeshLab's own RIMLS filter (``compute_mls_projection_rimls`` with its defaults):
+
+    >>> import numpy as np
+    >>> rng = np.random.default_rng(0)
+    >>> v = np.c_[rng.uniform(0, 1, (500, 2)), 0.01 * rng.standard_normal(500)]
+    >>> n = np.tile([0.0, 0.0, 1.0], (500, 1))
+    >>> out, info = rimls_smooth(v, n, normal_filter=False, **MESHLAB_RIMLS)
+    >>> bool(np.abs(out[:, 2]).mean() < np.abs(v[:, 2]).mean()), bool(info.defined.all())
+    (True, True)
+    """
+    v = as_points(vertices, "vertices")
+    n = unit_normals(normals, "normals", shape=v.shape)
+    iterations = _int_at_least(iterations, 1, "iterations")
+    if normal_filter:
+        n = filter_normals(v, n, **(normal_filter if isinstance(normal_filter, dict) else {}))
+    surf = RIMLSSurface(v, n, **options)
+    cur = v
+    last = None
+    for _ in range(iterations):
+        last = surf.project(cur, max_iters=max_iters)
+        cur = last.positions
+    return cur, last
+
+
+#: Options of :class:`RIMLSSurface` that reproduce MeshLab's RIMLS filter with its defaults
+#: (``RIMLSSurface(points, normals, **MESHLAB_RIMLS)`` is ``RIMLSSurface.meshlab(points, normals)``).
+MESHLAB_RIMLS = dict(kernel="meshlab", filter_scale=2.0, sigma_n=0.75, sigma_r=0.0, max_refit=3, max_iters=15,
+                     step="normalized")

@@ -89,7 +89,8 @@ def test_projection_matches_brute_force_steps(rng, dim):
     points, normals = noisy_sphere(rng, 300 if dim == 2 else 1500, dim)
     queries = points[:20] + 0.05 * rng.standard_normal((20, dim))
     for step in ("gradient", "normalized"):
-        surf = RIMLSSurface(points, normals, sigma=0.15, sigma_n=0.75, step=step, max_iters=6, tol=0.0)
+        surf = RIMLSSurface(points, normals, sigma=0.15, sigma_n=0.75, sigma_r=0.0, step=step, max_iters=6,
+                            tol=0.0)
         out = surf.project(queries)
         support = np.full(len(points), 0.45)
         scale = np.full(len(points), 0.15)
@@ -149,22 +150,25 @@ def test_plane_and_line_are_fixed_points(rng, kernel):
 
 
 def test_outliers_are_ignored(rng):
-    # a noisy plane z = 0 plus 10% outliers up to 0.15 above/below with random normals
+    # a noisy plane z = 0 with two kinds of outliers: 10% scattered 0-0.15 above it with
+    # random normals, and 10% in a ghost layer at z = 0.06 with normals +z
     n = 4000
     pts = np.c_[rng.uniform(0, 2, (n, 2)), 0.003 * rng.standard_normal(n)]
     nrm = np.tile([0.0, 0.0, 1.0], (n, 1))
     k = n // 10
-    pts[:k, 2] = rng.uniform(-0.15, 0.15, k)
+    pts[:k, 2] = rng.uniform(0.0, 0.15, k)
     rnd = rng.standard_normal((k, 3))
     nrm[:k] = rnd / np.linalg.norm(rnd, axis=1, keepdims=True)
+    pts[k:2 * k, 2] = 0.06 + 0.003 * rng.standard_normal(k)
     q = np.c_[rng.uniform(0.4, 1.6, (300, 2)), 0.05 * rng.uniform(-1, 1, 300)]
-    imls = RIMLSSurface(pts, nrm, sigma=0.08, sigma_n=math.inf).project(q)
+    imls = RIMLSSurface(pts, nrm, sigma=0.08, sigma_n=math.inf, sigma_r=0.0).project(q)
     rimls = RIMLSSurface(pts, nrm, sigma=0.08, sigma_n=0.5, sigma_r=0.5).project(q)
     err_imls = np.abs(imls.positions[:, 2]).mean()
     err_rimls = np.abs(rimls.positions[:, 2]).mean()
-    # measured: IMLS about 0.01, RIMLS about 0.002
-    assert err_rimls < 0.5 * err_imls
-    assert err_rimls < 0.004
+    print(f"mean |z| after projection: IMLS {err_imls:.2e}, RIMLS {err_rimls:.2e}")
+    # measured: IMLS 4.2e-3 (pulled towards the ghost layer), RIMLS 6.5e-4
+    assert err_rimls < 0.3 * err_imls
+    assert err_rimls < 3e-3
 
 
 def test_undefined_queries_stay_put_and_are_reported(rng):
@@ -216,3 +220,13 @@ def test_defaults_scale_with_the_data(rng):
     assert b.sigma == pytest.approx(1000.0 * a.sigma, rel=1e-9)
     q = pts[:50] * 1.03
     np.testing.assert_allclose(b.project(1000.0 * q).positions, 1000.0 * a.project(q).positions, rtol=1e-7)
+
+
+def test_cli_defaults_match_the_library():
+    import inspect
+
+    from mlspipe.cli.rimls_options import RIMLS_DEFAULTS
+
+    params = inspect.signature(RIMLSSurface.__init__).parameters
+    for key, value in RIMLS_DEFAULTS.items():
+        assert params[key].default == value, key

@@ -5,7 +5,10 @@ from __future__ import annotations
 import argparse
 import logging
 
+import numpy as np
+
 from . import Timer
+from .rimls_options import add_rimls_options, rimls_kwargs
 
 log = logging.getLogger("mlspipe")
 
@@ -39,14 +42,19 @@ def register(sub: argparse._SubParsersAction) -> None:
                                    "with f[j, i] = f(x[i], y[j]).")
     p.add_argument("points", help="2D oriented point set (any format load-points reads)")
     p.add_argument("-o", "--output", required=True, help="output .npz")
-    p.add_argument("--sigma", type=float, required=True, help="Gaussian width, in the points' units")
+    p.add_argument("--sigma", type=float, default=None,
+                   help="Gaussian width, in the points' units (required with --method imls; with --method "
+                        "rimls --kernel gaussian the default is 2 x the mean sample spacing)")
     p.add_argument("--resolution", type=int, default=256,
                    help="grid nodes along the longer side (default 256)")
     p.add_argument("--margin", type=float, default=0.1,
                    help="margin around the bounding box, fraction of its longer side (default 0.1)")
     p.add_argument("--cutoff", type=float, default=3.0,
                    help="kernel support in units of sigma (default 3)")
-    p.add_argument("--method", choices=["imls"], default="imls", help="MLS definition (default imls)")
+    p.add_argument("--method", choices=["imls", "rimls"], default="imls",
+                   help="MLS definition: 'imls' (constant fit, exercise 1.1) or 'rimls' (robust, feature "
+                        "preserving, Oztireli et al. 2009) (default imls)")
+    add_rimls_options(p)
     p.set_defaults(func=run_field)
 
     p = sub.add_parser("plot-field", help="draw a field as a heatmap with samples, normals and f = 0",
@@ -106,17 +114,47 @@ def _read_2d(path: str):
 def run_field(args) -> int:
     from ..grid import grid_axes
     from ..io import save_field
-    from ..mls import IMLSSurface
 
     points, normals = _read_2d(args.points)
-    surf = IMLSSurface(points, normals, sigma=args.sigma, cutoff=args.cutoff)
     x, y = grid_axes(points, resolution=args.resolution, margin=args.margin)
-    with Timer(f"{args.method} field on a {x.size}x{y.size} grid over {len(points)} samples, sigma={args.sigma:g}"):
+    meta = dict(cutoff=args.cutoff, method=args.method)
+    if args.method == "imls":
+        from ..mls import IMLSSurface
+
+        if args.sigma is None:
+            raise ValueError("--sigma is required with --method imls")
+        surf = IMLSSurface(points, normals, sigma=args.sigma, cutoff=args.cutoff)
+        what = f"sigma={args.sigma:g}"
+        meta["sigma"] = args.sigma
+        support = surf.support
+    else:
+        from ..mls import RIMLSSurface
+
+        kw = rimls_kwargs(args, sigma=args.sigma)
+        surf = RIMLSSurface(points, normals, cutoff=args.cutoff, **kw)
+        if surf.kernel == "gaussian":
+            what = f"gaussian sigma={surf.sigma:g}"
+            meta["sigma"] = surf.sigma
+        else:
+            what = f"meshlab kernel, filter scale {surf.filter_scale:g}"
+            meta["filter_scale"] = surf.filter_scale
+        what += f", sigma_n={surf.sigma_n:g}, sigma_r={surf.sigma_r:g}, max_refit={surf.max_refit}"
+        meta.update(kernel=surf.kernel, sigma_n=surf.sigma_n, sigma_r=surf.sigma_r, max_refit=surf.max_refit,
+                    max_iters=surf.max_iters)
+        support = float(surf.support.max())
+    with Timer(f"{args.method} field on a {x.size}x{y.size} grid over {len(points)} samples, {what}"):
         f, defined = surf.grid(x, y)
     if not defined.all():
-        log.info("%d of %d nodes have no sample within %g (cutoff x sigma): marked undefined",
-                 (~defined).sum(), defined.size, surf.support)
-    save_field(args.output, x, y, f, defined, sigma=args.sigma, cutoff=args.cutoff, method=args.method)
+        log.info("%d of %d nodes have no sample within reach (support %g): marked undefined",
+                 (~defined).sum(), defined.size, support)
+    if args.method == "rimls":
+        # a diagnostic that uses --max-iters: how far the samples are from the curve f = 0
+        proj = surf.project(points)
+        moved = np.linalg.norm(proj.positions - points, axis=1)
+        log.info("samples projected onto f = 0 (at most %d steps): displacement mean %.3g, max %.3g; "
+                 "%d not converged, %d undefined", surf.max_iters, moved.mean(), moved.max(),
+                 int((~proj.converged & proj.defined).sum()), int((~proj.defined).sum()))
+    save_field(args.output, x, y, f, defined, **meta)
     log.info("wrote %s", args.output)
     return 0
 

@@ -58,7 +58,7 @@ from .._typing import FloatArray, IntArray
 from .cellgrid import _cell_coord, _counting_sort, build_grid, knn_sqdist
 
 __all__ = ["GAUSSIAN", "COMPACT", "STEP_GRADIENT", "STEP_NORMALIZED", "OK", "NOT_CONVERGED", "UNDEFINED",
-           "meshlab_radius", "SampleGrid", "prepare_samples", "rimls_eval", "rimls_project"]
+           "meshlab_radius", "mean_spacing", "bilateral_normals", "SampleGrid", "prepare_samples", "rimls_eval", "rimls_project"]
 
 #: ``kind`` codes of the spatial kernels.
 GAUSSIAN, COMPACT = 0, 1
@@ -89,6 +89,30 @@ def meshlab_radius(points: FloatArray, k: int = 16) -> FloatArray:
     p = _pad3(np.asarray(points, np.float64))
     k_eff = min(int(k), p.shape[0])
     return 2.0 * np.sqrt(knn_sqdist(p, k_eff) / k_eff)
+
+
+def mean_spacing(points: FloatArray, k: int = 16, *, dk: FloatArray | None = None) -> float:
+    """Mean sample spacing of points on a curve (2D) or a surface (3D), from k-NN distances.
+
+    With ``k`` samples within ``d_k`` of each sample, the spacing is ``2 d_k / k``
+    on a curve (2D points) and ``d_k sqrt(pi / k)`` on a surface (3D points); both
+    are exact for uniform sampling and, unlike the nearest-neighbour distance, are
+    not shrunk by noise.
+
+    Parameters
+    ----------
+    points : (n, d) float64 ndarray
+    k : int, optional
+        Neighbour count, the sample itself included (default 16).
+    dk : (n,) float64 ndarray, optional
+        Precomputed ``d_k``.
+    """
+    p = np.asarray(points, np.float64)
+    k_eff = min(int(k), p.shape[0])
+    if dk is None:
+        dk = np.sqrt(knn_sqdist(_pad3(p), k_eff))
+    factor = 2.0 / k_eff if p.shape[1] == 2 else math.sqrt(math.pi / k_eff)
+    return float(np.mean(dk)) * factor
 
 
 def _pad3(a: np.ndarray) -> np.ndarray:
@@ -482,3 +506,87 @@ def rimls_project(queries: FloatArray, grid: SampleGrid, *, sigma_n: float = 0.7
     """
     return _run(queries, grid, sigma_n=sigma_n, sigma_r=sigma_r, refit_threshold=refit_threshold,
                 min_refit=min_refit, max_refit=max_refit, max_iters=max_iters, tol=tol, step=step)
+
+
+# --- robust normal pre-filter ------------------------------------------------------------
+
+
+@numba.njit(parallel=True, cache=True)
+def _bilateral_kernel(lo, cell, dims, start, spts, ssup, nin, inv_s2, inv_sn2, nblocks, nout):
+    n = spts.shape[0]
+    for b in numba.prange(nblocks):
+        cand = np.empty(256, np.int64)
+        for i in range(b * n // nblocks, (b + 1) * n // nblocks):
+            x0 = spts[i, 0]
+            x1 = spts[i, 1]
+            x2 = spts[i, 2]
+            nc = _gather(x0, x1, x2, lo, cell, dims, start, spts, ssup, 0.0, cand)
+            if nc < 0:
+                cand = np.empty(2 * (-nc), np.int64)
+                nc = _gather(x0, x1, x2, lo, cell, dims, start, spts, ssup, 0.0, cand)
+            a0 = 0.0
+            a1 = 0.0
+            a2 = 0.0
+            for c in range(nc):
+                j = cand[c]
+                d0 = spts[j, 0] - x0
+                d1 = spts[j, 1] - x1
+                d2 = spts[j, 2] - x2
+                t0 = nin[j, 0] - nin[i, 0]
+                t1 = nin[j, 1] - nin[i, 1]
+                t2 = nin[j, 2] - nin[i, 2]
+                w = math.exp(-(d0 * d0 + d1 * d1 + d2 * d2) * inv_s2 - (t0 * t0 + t1 * t1 + t2 * t2) * inv_sn2)
+                a0 += w * nin[j, 0]
+                a1 += w * nin[j, 1]
+                a2 += w * nin[j, 2]
+            norm = math.sqrt(a0 * a0 + a1 * a1 + a2 * a2)
+            if norm > 0.0:
+                nout[i, 0] = a0 / norm
+                nout[i, 1] = a1 / norm
+                nout[i, 2] = a2 / norm
+            else:
+                nout[i, 0] = nin[i, 0]
+                nout[i, 1] = nin[i, 1]
+                nout[i, 2] = nin[i, 2]
+
+
+def bilateral_normals(points: FloatArray, normals: FloatArray, *, sigma: float, sigma_n: float = 0.2,
+                      iterations: int = 3, cutoff: float = 3.0) -> FloatArray:
+    r"""Feature-preserving smoothing of sample normals (a bilateral filter on the point set).
+
+    Each pass replaces every normal by the normalised average
+    :math:`\sum_j e^{-|p_i - p_j|^2/\sigma^2} e^{-|n_i - n_j|^2/\sigma_n^2} n_j` over the
+    samples within ``cutoff * sigma``: neighbours across a sharp edge (normals far
+    apart) hardly count, so edges stay sharp while the noise averages out.
+
+    Parameters
+    ----------
+    points, normals : (n, d) float64 ndarray
+        Samples and unit normals, ``d`` = 2 or 3.
+    sigma : float
+        Spatial width.
+    sigma_n : float, optional
+        Width on the distance between unit normals (default 0.2, about 11°).
+    iterations : int, optional
+        Passes (default 3).
+    cutoff : float, optional
+        Spatial support in units of ``sigma`` (default 3).
+
+    Returns
+    -------
+    (n, d) float64 ndarray
+        Unit normals, in the input order.
+    """
+    n = points.shape[0]
+    support = np.full(n, cutoff * sigma)
+    grid = prepare_samples(points, normals, support, support, kind=GAUSSIAN, margin=0.0)
+    cur = grid.normals.copy()
+    nxt = np.empty_like(cur)
+    nblocks = max(1, min(n, 16 * numba.get_num_threads()))
+    for _ in range(int(iterations)):
+        _bilateral_kernel(grid.lo, grid.cell, grid.dims, grid.start, grid.points, grid.support, cur,
+                          1.0 / sigma**2, 1.0 / sigma_n**2, nblocks, nxt)
+        cur, nxt = nxt, cur
+    out = np.empty_like(cur)
+    out[grid.order] = cur
+    return np.ascontiguousarray(out[:, : points.shape[1]])
