@@ -11,6 +11,15 @@ Pitfalls handled here (``../shared/reference/mls-math.md`` §3, PyMeshLab 2025.7
   ``Mesh(vertex_matrix=V, v_normals_matrix=N)`` keeps it. The control mesh is
   therefore a point cloud; the proxy carries the faces, if any.
 * A filter that moved nothing is reported as an error, never as a result.
+* The RIMLS/APSS projection stop test is ``|f| < mAveragePointSpacing * ProjectionAccuracy``
+  with ``mAveragePointSpacing`` never initialised (MeshLab's ``mlssurface.h``): in a
+  fresh process that memory reads 0 and every point takes ``maxprojectioniters``
+  steps, but once the process has used its heap for other work (our numba kernels,
+  for one) it may hold anything, and MeshLab then stops early: up to 7x faster, with
+  points up to 5e-5 bounding-box diagonals away. ``projection_accuracy=0`` makes the
+  threshold exactly 0 whatever that memory holds: every point then takes all
+  ``max_projection_iters`` steps, reproducibly (the reference used by the RIMLS tests
+  and benchmark).
 """
 
 from __future__ import annotations
@@ -55,7 +64,8 @@ def meshlab_mls_projection(points: ArrayLike, normals: ArrayLike, queries: Array
         Projection steps per point (default 15). ``projection_accuracy`` has no effect
         in PyMeshLab 2025.7, so this many steps are always made.
     projection_accuracy : float
-        Passed through.
+        Passed through; MeshLab multiplies it by an uninitialised spacing (see the
+        module notes), so only 0 has a defined effect: always ``max_projection_iters`` steps.
     spherical_parameter, accurate_normal
         APSS options, passed through.
     min_moved : int
@@ -93,3 +103,4 @@ def meshlab_mls_projection(points: ArrayLike, normals: ArrayLike, queries: Array
     if not np.isfinite(out).all():
         raise ReferenceError(f"MeshLab {method} produced non-finite positions")
     return out
+

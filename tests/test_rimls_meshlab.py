@@ -23,8 +23,10 @@ def bunny():
 @pytest.fixture(scope="module")
 def meshlab_bunny(bunny):
     v, n = bunny
+    # projection_accuracy=0: MeshLab's stop threshold is that times an uninitialised
+    # member, so only 0 reliably gives its documented 15 steps (see mlspipe.reference)
     return meshlab_mls_projection(v, n, v, method="rimls", filter_scale=2.0, sigma_n=0.75,
-                                  max_refitting_iters=3, max_projection_iters=15)
+                                  max_refitting_iters=3, max_projection_iters=15, projection_accuracy=0.0)
 
 
 @pytest.mark.parametrize("tol", [0.0, None], ids=["all-15-steps", "default-tol"])
@@ -38,6 +40,8 @@ def test_meshlab_mode_agrees_with_pymeshlab_on_the_bunny(bunny, meshlab_bunny, t
     assert np.median(moved) > 1e-5  # the reference really moved the vertices
     # the goal: <= 1e-4 diagonal for >= 99% of the vertices. Measured here: every vertex
     # within 2e-16 (all 15 steps) or 5e-11 (default tol) diagonals: the same algorithm.
+    print(f"tol={tol}: within 1e-4 diag {np.mean(err <= 1e-4):.4f}, p99 {np.quantile(err, 0.99):.1e}, "
+          f"max {err.max():.1e} diagonals")
     assert np.mean(err <= 1e-4) >= 0.99
     assert np.quantile(err, 0.99) <= 1e-9
     assert ours.defined.all()

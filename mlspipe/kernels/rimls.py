@@ -142,6 +142,10 @@ class SampleGrid(NamedTuple):
     kind: int
     margin: float
     dim: int
+    sup2: FloatArray     #: (n,) R_i^2
+    gat2: FloatArray     #: (n,) (R_i + margin)^2, the candidate test
+    inv2: FloatArray     #: (n,) 1 / sigma_i^2 (Gaussian) or 1 / R_i^2 (compact)
+    inv_scale: FloatArray  #: (n,) 1 / scale_i (residual normalisation)
 
 
 def prepare_samples(points: FloatArray, normals: FloatArray, support: FloatArray, scale: FloatArray, *,
@@ -169,16 +173,17 @@ def prepare_samples(points: FloatArray, normals: FloatArray, support: FloatArray
     if margin is None:
         margin = 0.25 * float(np.median(support))
     lo, cell, dims, start, order = build_grid(p3, float(support.max()) + margin)
+    sup, sca = support[order].copy(), scale[order].copy()
     return SampleGrid(lo, cell, dims, start, order, np.ascontiguousarray(p3[order]),
-                      np.ascontiguousarray(n3[order]), support[order].copy(), scale[order].copy(),
-                      int(kind), float(margin), dim)
+                      np.ascontiguousarray(n3[order]), sup, sca, int(kind), float(margin), dim,
+                      sup * sup, (sup + margin) ** 2, 1.0 / (sca * sca), 1.0 / sca)
 
 
 # --- the compiled core ---------------------------------------------------------------
 
 
 @numba.njit(cache=True)
-def _gather(x0, x1, x2, lo, cell, dims, start, spts, ssup, margin, cand):
+def _gather(x0, x1, x2, lo, cell, dims, start, spts, sgat2, cand):
     """Candidates of position x: samples with |x - p_i| < R_i + margin (3x3x3 cells).
 
     Fills ``cand`` and returns the count, or ``-(count needed)`` if it is too small.
@@ -198,8 +203,7 @@ def _gather(x0, x1, x2, lo, cell, dims, start, spts, ssup, margin, cand):
                     d0 = x0 - spts[s, 0]
                     d1 = x1 - spts[s, 1]
                     d2 = x2 - spts[s, 2]
-                    r = ssup[s] + margin
-                    if d0 * d0 + d1 * d1 + d2 * d2 < r * r:
+                    if d0 * d0 + d1 * d1 + d2 * d2 < sgat2[s]:
                         if nc < cap:
                             cand[nc] = s
                         nc += 1
@@ -207,53 +211,79 @@ def _gather(x0, x1, x2, lo, cell, dims, start, spts, ssup, margin, cand):
 
 
 @numba.njit(cache=True)
-def _evaluate(x0, x1, x2, cand, nc, spts, snrm, ssup, sscale, kind, inv_sn2, inv_sr, refit_thr,
+def _evaluate(x0, x1, x2, cand, nc, spts, snrm, ssup2, sinv2, sinvs, kind, inv_sn2, inv_sr, refit_thr,
               min_refit, max_refit, bw, bdw, bg, bpx, bn, out):
-    """RIMLS f and grad f at x from the candidates; out = [f, g0, g1, g2, defined, refits]."""
+    """RIMLS f and grad f at x from the candidates; out = [f, g0, g1, g2, defined, refits].
+
+    The neighbours' weights, offsets and normals are packed into the b* buffers, and
+    the first (unweighted) fit is summed in the same loop.
+    """
     nb = 0
+    sw = 0.0
+    sf = 0.0
+    sn0 = 0.0
+    sn1 = 0.0
+    sn2 = 0.0
+    sgw0 = 0.0
+    sgw1 = 0.0
+    sgw2 = 0.0
+    sgf0 = 0.0
+    sgf1 = 0.0
+    sgf2 = 0.0
     for c in range(nc):
         s = cand[c]
         d0 = x0 - spts[s, 0]
         d1 = x1 - spts[s, 1]
         d2 = x2 - spts[s, 2]
         r2 = d0 * d0 + d1 * d1 + d2 * d2
-        R = ssup[s]
-        if r2 < R * R:
+        if r2 < ssup2[s]:
+            inv = sinv2[s]
             if kind == 0:
-                inv = 1.0 / (sscale[s] * sscale[s])
                 w = math.exp(-r2 * inv)
                 dw = -2.0 * inv * w
             else:
-                inv = 1.0 / (R * R)
                 t = 1.0 - r2 * inv
                 t2 = t * t
                 w = t2 * t2
                 dw = -8.0 * inv * t2 * t
-            bw[nb] = w
-            bdw[nb] = dw
             n0 = snrm[s, 0]
             n1 = snrm[s, 1]
             n2 = snrm[s, 2]
-            bg[nb] = d0 * n0 + d1 * n1 + d2 * n2
+            gi = d0 * n0 + d1 * n1 + d2 * n2
+            bw[nb] = w
+            bdw[nb] = dw
+            bg[nb] = gi
             bpx[nb, 0] = d0
             bpx[nb, 1] = d1
             bpx[nb, 2] = d2
+            bpx[nb, 3] = sinvs[s]
             bn[nb, 0] = n0
             bn[nb, 1] = n1
             bn[nb, 2] = n2
-            # residuals are scaled per sample: keep 1/(sigma_r s_i) in place of the index
-            bscale = sscale[s]
-            bpx[nb, 3] = 1.0 / bscale if bscale > 0 else 0.0
             nb += 1
-    if nb == 0:
+            sw += w
+            sf += w * gi
+            sn0 += w * n0
+            sn1 += w * n1
+            sn2 += w * n2
+            sgw0 += dw * d0
+            sgw1 += dw * d1
+            sgw2 += dw * d2
+            sgf0 += dw * d0 * gi
+            sgf1 += dw * d1 * gi
+            sgf2 += dw * d2 * gi
+    if nb == 0 or not sw > 0.0:
         out[4] = 0.0
         return
-    f = 0.0
-    g0 = 0.0
-    g1 = 0.0
-    g2 = 0.0
-    k = 0
-    while True:
+    inv = 1.0 / sw
+    f = sf * inv
+    g0 = (sgf0 - sgw0 * f + sn0) * inv
+    g1 = (sgf1 - sgw1 * f + sn1) * inv
+    g2 = (sgf2 - sgw2 * f + sn2) * inv
+    k = 1
+    # refits: the previous fit's |g|^2 > threshold is the test against grad_{-1} = 0
+    dg = g0 * g0 + g1 * g1 + g2 * g2
+    while not (k >= min_refit and (k >= max_refit or dg <= refit_thr)):
         pf = f
         p0 = g0
         p1 = g1
@@ -270,18 +300,16 @@ def _evaluate(x0, x1, x2, cand, nc, spts, snrm, ssup, sscale, kind, inv_sn2, inv
         sgf1 = 0.0
         sgf2 = 0.0
         for i in range(nb):
-            a = 1.0
-            if k > 0:
-                e = 0.0
-                if inv_sn2 > 0.0:
-                    t0 = bn[i, 0] - p0
-                    t1 = bn[i, 1] - p1
-                    t2 = bn[i, 2] - p2
-                    e += (t0 * t0 + t1 * t1 + t2 * t2) * inv_sn2
-                if inv_sr > 0.0:
-                    res = (bg[i] - pf) * inv_sr * bpx[i, 3]
-                    e += res * res
-                a = math.exp(-e)
+            e = 0.0
+            if inv_sn2 > 0.0:
+                t0 = bn[i, 0] - p0
+                t1 = bn[i, 1] - p1
+                t2 = bn[i, 2] - p2
+                e = (t0 * t0 + t1 * t1 + t2 * t2) * inv_sn2
+            if inv_sr > 0.0:
+                res = (bg[i] - pf) * inv_sr * bpx[i, 3]
+                e += res * res
+            a = math.exp(-e)
             w = a * bw[i]
             gw = a * bdw[i]
             gi = bg[i]
@@ -290,12 +318,15 @@ def _evaluate(x0, x1, x2, cand, nc, spts, snrm, ssup, sscale, kind, inv_sn2, inv
             sn0 += w * bn[i, 0]
             sn1 += w * bn[i, 1]
             sn2 += w * bn[i, 2]
-            sgw0 += gw * bpx[i, 0]
-            sgw1 += gw * bpx[i, 1]
-            sgw2 += gw * bpx[i, 2]
-            sgf0 += gw * bpx[i, 0] * gi
-            sgf1 += gw * bpx[i, 1] * gi
-            sgf2 += gw * bpx[i, 2] * gi
+            gx = gw * bpx[i, 0]
+            gy = gw * bpx[i, 1]
+            gz = gw * bpx[i, 2]
+            sgw0 += gx
+            sgw1 += gy
+            sgw2 += gz
+            sgf0 += gx * gi
+            sgf1 += gy * gi
+            sgf2 += gz * gi
         if not sw > 0.0:
             out[4] = 0.0
             return
@@ -308,8 +339,7 @@ def _evaluate(x0, x1, x2, cand, nc, spts, snrm, ssup, sscale, kind, inv_sn2, inv
         t0 = g0 - p0
         t1 = g1 - p1
         t2 = g2 - p2
-        if k >= min_refit and (k >= max_refit or t0 * t0 + t1 * t1 + t2 * t2 <= refit_thr):
-            break
+        dg = t0 * t0 + t1 * t1 + t2 * t2
     out[0] = f
     out[1] = g0
     out[2] = g1
@@ -319,7 +349,7 @@ def _evaluate(x0, x1, x2, cand, nc, spts, snrm, ssup, sscale, kind, inv_sn2, inv
 
 
 @numba.njit(parallel=True, cache=True)
-def _rimls_kernel(queries, qorder, lo, cell, dims, start, spts, snrm, ssup, sscale, kind, margin,
+def _rimls_kernel(queries, qorder, lo, cell, dims, start, spts, snrm, sgat2, ssup2, sinv2, sinvs, kind, margin,
                   inv_sn2, inv_sr, refit_thr, min_refit, max_refit, max_iters, tol, step_rule, nblocks,
                   pos, fval, grad, status, iters):
     m = queries.shape[0]
@@ -343,7 +373,7 @@ def _rimls_kernel(queries, qorder, lo, cell, dims, start, spts, snrm, ssup, ssca
             c0 = x0
             c1 = x1
             c2 = x2
-            nc = _gather(x0, x1, x2, lo, cell, dims, start, spts, ssup, margin, cand)
+            nc = _gather(x0, x1, x2, lo, cell, dims, start, spts, sgat2, cand)
             if nc < 0:
                 cap = 2 * (-nc)
                 cand = np.empty(cap, np.int64)
@@ -352,12 +382,12 @@ def _rimls_kernel(queries, qorder, lo, cell, dims, start, spts, snrm, ssup, ssca
                 bg = np.empty(cap)
                 bpx = np.empty((cap, 4))
                 bn = np.empty((cap, 3))
-                nc = _gather(x0, x1, x2, lo, cell, dims, start, spts, ssup, margin, cand)
+                nc = _gather(x0, x1, x2, lo, cell, dims, start, spts, sgat2, cand)
             st = NOT_CONVERGED if max_iters > 0 else OK
             it = 0
             while True:
                 out[4] = 0.0
-                _evaluate(x0, x1, x2, cand, nc, spts, snrm, ssup, sscale, kind, inv_sn2, inv_sr, refit_thr,
+                _evaluate(x0, x1, x2, cand, nc, spts, snrm, ssup2, sinv2, sinvs, kind, inv_sn2, inv_sr, refit_thr,
                           min_refit, max_refit, bw, bdw, bg, bpx, bn, out)
                 if out[4] == 0.0:
                     st = UNDEFINED
@@ -399,7 +429,7 @@ def _rimls_kernel(queries, qorder, lo, cell, dims, start, spts, snrm, ssup, ssca
                     c0 = x0
                     c1 = x1
                     c2 = x2
-                    nc = _gather(x0, x1, x2, lo, cell, dims, start, spts, ssup, margin, cand)
+                    nc = _gather(x0, x1, x2, lo, cell, dims, start, spts, sgat2, cand)
                     if nc < 0:
                         cap = 2 * (-nc)
                         cand = np.empty(cap, np.int64)
@@ -408,7 +438,7 @@ def _rimls_kernel(queries, qorder, lo, cell, dims, start, spts, snrm, ssup, ssca
                         bg = np.empty(cap)
                         bpx = np.empty((cap, 4))
                         bn = np.empty((cap, 3))
-                        nc = _gather(x0, x1, x2, lo, cell, dims, start, spts, ssup, margin, cand)
+                        nc = _gather(x0, x1, x2, lo, cell, dims, start, spts, sgat2, cand)
             pos[q, 0] = x0
             pos[q, 1] = x1
             pos[q, 2] = x2
@@ -438,7 +468,8 @@ def _run(queries: FloatArray, grid: SampleGrid, *, sigma_n: float, sigma_r: floa
         inv_sr = 0.0 if (sigma_r == 0 or math.isinf(sigma_r)) else 1.0 / sigma_r
         nblocks = max(1, min(m, 16 * numba.get_num_threads(), (m + 63) // 64))
         _rimls_kernel(q3, _query_order(q3, grid), grid.lo, grid.cell, grid.dims, grid.start, grid.points,
-                      grid.normals, grid.support, grid.scale, grid.kind, grid.margin, inv_sn2, inv_sr,
+                      grid.normals, grid.gat2, grid.sup2, grid.inv2, grid.inv_scale, grid.kind, grid.margin,
+                      inv_sn2, inv_sr,
                       float(refit_threshold), int(min_refit), int(max_refit), int(max_iters), float(tol),
                       int(step), nblocks, pos, fval, grad, status, iters)
     d = grid.dim
@@ -512,7 +543,7 @@ def rimls_project(queries: FloatArray, grid: SampleGrid, *, sigma_n: float = 0.7
 
 
 @numba.njit(parallel=True, cache=True)
-def _bilateral_kernel(lo, cell, dims, start, spts, ssup, nin, inv_s2, inv_sn2, nblocks, nout):
+def _bilateral_kernel(lo, cell, dims, start, spts, sgat2, nin, inv_s2, inv_sn2, nblocks, nout):
     n = spts.shape[0]
     for b in numba.prange(nblocks):
         cand = np.empty(256, np.int64)
@@ -520,10 +551,10 @@ def _bilateral_kernel(lo, cell, dims, start, spts, ssup, nin, inv_s2, inv_sn2, n
             x0 = spts[i, 0]
             x1 = spts[i, 1]
             x2 = spts[i, 2]
-            nc = _gather(x0, x1, x2, lo, cell, dims, start, spts, ssup, 0.0, cand)
+            nc = _gather(x0, x1, x2, lo, cell, dims, start, spts, sgat2, cand)
             if nc < 0:
                 cand = np.empty(2 * (-nc), np.int64)
-                nc = _gather(x0, x1, x2, lo, cell, dims, start, spts, ssup, 0.0, cand)
+                nc = _gather(x0, x1, x2, lo, cell, dims, start, spts, sgat2, cand)
             a0 = 0.0
             a1 = 0.0
             a2 = 0.0
@@ -584,7 +615,7 @@ def bilateral_normals(points: FloatArray, normals: FloatArray, *, sigma: float, 
     nxt = np.empty_like(cur)
     nblocks = max(1, min(n, 16 * numba.get_num_threads()))
     for _ in range(int(iterations)):
-        _bilateral_kernel(grid.lo, grid.cell, grid.dims, grid.start, grid.points, grid.support, cur,
+        _bilateral_kernel(grid.lo, grid.cell, grid.dims, grid.start, grid.points, grid.gat2, cur,
                           1.0 / sigma**2, 1.0 / sigma_n**2, nblocks, nxt)
         cur, nxt = nxt, cur
     out = np.empty_like(cur)
