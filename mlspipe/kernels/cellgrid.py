@@ -169,57 +169,61 @@ def _scan_knn(spts, s0, s1, x0, x1, x2, best, found, k):
     return found
 
 
+@numba.njit(cache=True)
+def _knn_rings_one(spts, q, k, lo, cell, dims, start, out):
+    """Exact k-th squared distance of point q by rings of cells (any cell size)."""
+    best = np.empty(k)
+    x0 = spts[q, 0]
+    x1 = spts[q, 1]
+    x2 = spts[q, 2]
+    ci = min(max(_cell_coord(x0, lo[0], cell, dims[0]), 0), dims[0] - 1)
+    cj = min(max(_cell_coord(x1, lo[1], cell, dims[1]), 0), dims[1] - 1)
+    ck = min(max(_cell_coord(x2, lo[2], cell, dims[2]), 0), dims[2] - 1)
+    found = 0
+    ring = 0
+    maxring = dims[0] + dims[1] + dims[2]
+    while True:
+        # the cells at Chebyshev distance exactly `ring` from (ci, cj, ck)
+        i0 = max(ci - ring, 0)
+        i1 = min(ci + ring, dims[0] - 1)
+        for kk in range(max(ck - ring, 0), min(ck + ring, dims[2] - 1) + 1):
+            for jj in range(max(cj - ring, 0), min(cj + ring, dims[1] - 1) + 1):
+                row = dims[0] * (jj + dims[1] * kk)
+                if abs(kk - ck) == ring or abs(jj - cj) == ring:
+                    found = _scan_knn(spts, start[row + i0], start[row + i1 + 1], x0, x1, x2, best, found, k)
+                else:
+                    if ci - ring >= 0:
+                        c = row + ci - ring
+                        found = _scan_knn(spts, start[c], start[c + 1], x0, x1, x2, best, found, k)
+                    if ring > 0 and ci + ring <= dims[0] - 1:
+                        c = row + ci + ring
+                        found = _scan_knn(spts, start[c], start[c + 1], x0, x1, x2, best, found, k)
+        # every point closer to x than the boundary of the scanned block of cells
+        # has been seen: that distance is at least ring * cell
+        reach = min(x0 - (lo[0] + (ci - ring) * cell), lo[0] + (ci + ring + 1) * cell - x0,
+                    x1 - (lo[1] + (cj - ring) * cell), lo[1] + (cj + ring + 1) * cell - x1,
+                    x2 - (lo[2] + (ck - ring) * cell), lo[2] + (ck + ring + 1) * cell - x2)
+        if (found == k and best[k - 1] <= reach * reach) or ring > maxring:
+            break
+        ring += 1
+    out[0] = best[found - 1] if found > 0 else 0.0
+
+
 @numba.njit(parallel=True, cache=True)
-def _knn_kernel(spts, k, lo, cell, dims, start, nblocks, out):
-    # queries are the points themselves, visited in cell order (cache friendly)
-    n = spts.shape[0]
-    for b in numba.prange(nblocks):
-        best = np.empty(k)  # ascending squared distances
-        for q in range(b * n // nblocks, (b + 1) * n // nblocks):
-            x0 = spts[q, 0]
-            x1 = spts[q, 1]
-            x2 = spts[q, 2]
-            ci = min(max(_cell_coord(x0, lo[0], cell, dims[0]), 0), dims[0] - 1)
-            cj = min(max(_cell_coord(x1, lo[1], cell, dims[1]), 0), dims[1] - 1)
-            ck = min(max(_cell_coord(x2, lo[2], cell, dims[2]), 0), dims[2] - 1)
-            found = 0
-            ring = 0
-            maxring = dims[0] + dims[1] + dims[2]
-            while True:
-                # the cells at Chebyshev distance exactly `ring` from (ci, cj, ck)
-                i0 = max(ci - ring, 0)
-                i1 = min(ci + ring, dims[0] - 1)
-                for kk in range(max(ck - ring, 0), min(ck + ring, dims[2] - 1) + 1):
-                    for jj in range(max(cj - ring, 0), min(cj + ring, dims[1] - 1) + 1):
-                        row = dims[0] * (jj + dims[1] * kk)
-                        if abs(kk - ck) == ring or abs(jj - cj) == ring:
-                            found = _scan_knn(spts, start[row + i0], start[row + i1 + 1],
-                                              x0, x1, x2, best, found, k)
-                        else:
-                            if ci - ring >= 0:
-                                c = row + ci - ring
-                                found = _scan_knn(spts, start[c], start[c + 1], x0, x1, x2,
-                                                  best, found, k)
-                            if ring > 0 and ci + ring <= dims[0] - 1:
-                                c = row + ci + ring
-                                found = _scan_knn(spts, start[c], start[c + 1], x0, x1, x2,
-                                                  best, found, k)
-                # every point closer to x than the boundary of the scanned block of cells
-                # has been seen: that distance is at least ring * cell
-                reach = min(x0 - (lo[0] + (ci - ring) * cell), lo[0] + (ci + ring + 1) * cell - x0,
-                            x1 - (lo[1] + (cj - ring) * cell), lo[1] + (cj + ring + 1) * cell - x1,
-                            x2 - (lo[2] + (ck - ring) * cell), lo[2] + (ck + ring + 1) * cell - x2)
-                if (found == k and best[k - 1] <= reach * reach) or ring > maxring:
-                    break
-                ring += 1
-            out[q] = best[found - 1] if found > 0 else 0.0
+def _knn_rings_subset(spts, rows, k, lo, cell, dims, start, out):
+    for r in numba.prange(rows.size):
+        one = np.empty(1)
+        _knn_rings_one(spts, rows[r], k, lo, cell, dims, start, one)
+        out[r] = one[0]
 
 
 def knn_sqdist(points: FloatArray, k: int) -> FloatArray:
     """Squared distance from each point to its ``k``-th nearest point, itself included.
 
-    Exact (rings of cells are scanned until the ``k``-th distance is certain); if
-    there are fewer than ``k`` points, the farthest one is used.
+    Exact: cells are visited nearest first and skipped once they cannot hold a
+    closer point; points whose answer is not certain after 4 rings of cells (sparse
+    spots) are finished by an exhaustive ring search. With fewer than ``k``
+    points, the farthest one is used.
 
     Parameters
     ----------
@@ -234,10 +238,99 @@ def knn_sqdist(points: FloatArray, k: int) -> FloatArray:
     points = np.ascontiguousarray(points, np.float64)
     n = points.shape[0]
     k = int(min(k, n))
-    lo, cell, dims, start, order = build_grid(points, knn_cell_size(points, k))
+    # cells about half the k-th distance: the best-first scan then visits few points
+    lo, cell, dims, start, order = build_grid(points, 0.5 * knn_cell_size(points, k))
     spts = np.ascontiguousarray(points[order])
     sorted_out = np.empty(n)
-    _knn_kernel(spts, k, lo, cell, dims, start, max(1, min(n, 8 * numba.get_num_threads())), sorted_out)
+    unsure = np.zeros(n, np.bool_)
+    nblocks = max(1, min(n, 8 * numba.get_num_threads()))
+    _knn_best_first(spts, k, lo, cell, dims, start, _OFFSETS, nblocks, sorted_out, unsure)
+    if unsure.any():
+        # sparse spots: exact ring search for those points only
+        redo = np.flatnonzero(unsure)
+        sub = np.empty(redo.size)
+        _knn_rings_subset(spts, redo, k, lo, cell, dims, start, sub)
+        sorted_out[redo] = sub
     out = np.empty(n)
     out[order] = sorted_out
     return out
+
+
+def _sorted_offsets(reach: int) -> np.ndarray:  # noqa: D401
+    """Cell offsets within Chebyshev distance ``reach``, sorted by their smallest possible
+    distance from a point of the centre cell (in cells): ``sum(max(|d| - 1, 0)^2)``."""
+    r = np.arange(-reach, reach + 1)
+    off = np.stack(np.meshgrid(r, r, r, indexing="ij"), -1).reshape(-1, 3)
+    lb = np.sum(np.maximum(np.abs(off) - 1, 0) ** 2, axis=1)
+    order = np.lexsort((np.abs(off).sum(axis=1), lb))
+    return np.ascontiguousarray(np.c_[off[order], lb[order]].astype(np.int64))
+
+
+@numba.njit(parallel=True, cache=True)
+def _knn_best_first(spts, k, lo, cell, dims, start, offsets, nblocks, out, unsure):
+    # offsets: (m, 4) int64 rows (di, dj, dk, conservative lower bound in cells^2), sorted
+    n = spts.shape[0]
+    reach = offsets[-1, 0]
+    c2 = cell * cell
+    for b in numba.prange(nblocks):
+        best = np.empty(k)
+        for q in range(b * n // nblocks, (b + 1) * n // nblocks):
+            x0 = spts[q, 0]
+            x1 = spts[q, 1]
+            x2 = spts[q, 2]
+            ci = min(max(_cell_coord(x0, lo[0], cell, dims[0]), 0), dims[0] - 1)
+            cj = min(max(_cell_coord(x1, lo[1], cell, dims[1]), 0), dims[1] - 1)
+            ck = min(max(_cell_coord(x2, lo[2], cell, dims[2]), 0), dims[2] - 1)
+            # position inside the own cell, for exact per-cell lower bounds
+            f0 = x0 - (lo[0] + ci * cell)
+            f1 = x1 - (lo[1] + cj * cell)
+            f2 = x2 - (lo[2] + ck * cell)
+            found = 0
+            done = False
+            for o in range(offsets.shape[0]):
+                if found == k and offsets[o, 3] * c2 > best[k - 1]:
+                    done = True
+                    break
+                di = offsets[o, 0]
+                dj = offsets[o, 1]
+                dk = offsets[o, 2]
+                ii = ci + di
+                jj = cj + dj
+                kk = ck + dk
+                if ii < 0 or jj < 0 or kk < 0 or ii >= dims[0] or jj >= dims[1] or kk >= dims[2]:
+                    continue
+                if found == k:
+                    # exact lower bound of the distance from x to this cell
+                    e = 0.0
+                    if di > 0:
+                        t = di * cell - f0
+                        e += t * t
+                    elif di < 0:
+                        t = f0 - (di + 1) * cell
+                        e += t * t
+                    if dj > 0:
+                        t = dj * cell - f1
+                        e += t * t
+                    elif dj < 0:
+                        t = f1 - (dj + 1) * cell
+                        e += t * t
+                    if dk > 0:
+                        t = dk * cell - f2
+                        e += t * t
+                    elif dk < 0:
+                        t = f2 - (dk + 1) * cell
+                        e += t * t
+                    if e >= best[k - 1]:
+                        continue
+                c = ii + dims[0] * (jj + dims[1] * kk)
+                found = _scan_knn(spts, start[c], start[c + 1], x0, x1, x2, best, found, k)
+            if not done:
+                # all offsets scanned: certain only if the k-th distance is within `reach` cells
+                if found == k and best[k - 1] <= (reach * cell) * (reach * cell):
+                    done = True
+            out[q] = best[found - 1] if found > 0 else 0.0
+            unsure[q] = not done
+
+
+#: Offsets of the best-first k-NN scan (4 rings of cells).
+_OFFSETS = _sorted_offsets(4)
