@@ -12,7 +12,7 @@ import numpy as np
 from ._typing import FloatArray
 
 __all__ = ["ellipse", "sine", "polygon", "square", "star", "make_curve", "CURVES", "shared_data_dir",
-           "pymeshlab_sample_mesh"]
+           "pymeshlab_sample_mesh", "noisy_cube"]
 
 
 def _finish(points: np.ndarray, normals: np.ndarray, *, noise: float, normal_noise: float,
@@ -130,6 +130,73 @@ def make_curve(shape: str, **kw) -> tuple[FloatArray, FloatArray]:
     if shape not in CURVES:
         raise ValueError(f"shape must be one of {', '.join(CURVES)}, got {shape!r}")
     return CURVES[shape](**kw)
+
+
+# --- generated meshes ----------------------------------------------------------------------
+
+def noisy_cube(subdivisions: int = 16, *, noise: float = 0.1, seed: int = 0):
+    """A closed cube [-1, 1]^3 meshed as a regular grid per face, with seeded noise.
+
+    Parameters
+    ----------
+    subdivisions : int
+        Grid cells along each edge (edge length ``2 / subdivisions``).
+    noise : float
+        Standard deviation of the displacement of each vertex along its clean
+        vertex normal, in units of the edge length (default 0.1).
+    seed : int
+        Seed of ``numpy.random.default_rng``.
+
+    Returns
+    -------
+    clean : (n, 3) float64 ndarray
+        Vertices on the cube; the 12 edges and 8 corners are sharp (90°).
+    noisy : (n, 3) float64 ndarray
+        The same vertices displaced (same order).
+    faces : (m, 3) int64 ndarray
+        Outward-oriented triangles, shared by both.
+    """
+    k = int(subdivisions)
+    if k < 1:
+        raise ValueError(f"subdivisions must be >= 1, got {subdivisions!r}")
+    if not noise >= 0:
+        raise ValueError(f"noise must be >= 0, got {noise!r}")
+    t = np.linspace(-1.0, 1.0, k + 1)
+    verts, faces, index = [], [], {}
+
+    def vid(p):
+        key = tuple(np.round(p, 12))
+        if key not in index:
+            index[key] = len(verts)
+            verts.append(p)
+        return index[key]
+
+    for axis in range(3):
+        for sign in (-1.0, 1.0):
+            u, w = [a for a in range(3) if a != axis]
+            grid = np.empty((k + 1, k + 1), np.int64)
+            for i, a in enumerate(t):
+                for j, b in enumerate(t):
+                    p = np.zeros(3)
+                    p[axis], p[u], p[w] = sign, a, b
+                    grid[i, j] = vid(p)
+            # (u, w, axis) is right-handed for axis 0 and 2 orderings below; flip as needed
+            flip = (sign > 0) != (np.cross(np.eye(3)[u], np.eye(3)[w])[axis] > 0)
+            for i in range(k):
+                for j in range(k):
+                    a, b, c, d = grid[i, j], grid[i + 1, j], grid[i + 1, j + 1], grid[i, j + 1]
+                    tris = [(a, b, c), (a, c, d)]
+                    faces += [(x, z, y) for x, y, z in tris] if flip else tris
+    clean = np.asarray(verts)
+    faces = np.asarray(faces, np.int64)
+    fn = np.cross(clean[faces[:, 1]] - clean[faces[:, 0]], clean[faces[:, 2]] - clean[faces[:, 0]])
+    vn = np.zeros_like(clean)
+    for j in range(3):
+        np.add.at(vn, faces[:, j], fn)
+    vn /= np.linalg.norm(vn, axis=1, keepdims=True)
+    rng = np.random.default_rng(seed)
+    noisy = clean + (noise * (2.0 / k) * rng.standard_normal(len(clean)))[:, None] * vn
+    return clean, noisy, faces
 
 
 # --- locating data that the project does not ship --------------------------------------

@@ -121,6 +121,10 @@ def test_meshlab_radius_is_half_d16(rng):
     points = rng.random((3000, 3))
     d16 = cKDTree(points).query(points, 16)[0][:, -1]
     np.testing.assert_allclose(meshlab_radius(points), d16 / 2, rtol=1e-12)
+    # clustered points plus a few far away: the best-first scan's fallback path
+    mixed = np.r_[0.01 * rng.random((3000, 3)), 10 * rng.random((30, 3))]
+    d16 = cKDTree(mixed).query(mixed, 16)[0][:, -1]
+    np.testing.assert_allclose(meshlab_radius(mixed), d16 / 2, rtol=1e-12)
     few = rng.random((5, 2))
     dmax = cKDTree(few).query(few, 5)[0][:, -1]
     np.testing.assert_allclose(meshlab_radius(few), 2 * np.sqrt(dmax**2 / 5), rtol=1e-12)
