@@ -14,9 +14,11 @@ if not workflow.overwrite_configfiles:
 
 include: "workflow/rules/common.smk"
 include: "workflow/rules/curves.smk"
+include: "workflow/rules/rimls.smk"
 
 
 rule all:
     default_target: True
     input:
         curve_targets(),
+        rimls_curve_targets(),

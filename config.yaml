@@ -8,7 +8,20 @@ curves:
     ellipse: {generate: {shape: ellipse, n: 120, noise: 0.01, seed: 1}}
     sine:    {generate: {shape: sine, n: 101, noise: 0.01, seed: 2}}
     square:  {generate: {shape: square, n: 160, noise: 0.005, seed: 3}}
+    # noise and 5% outliers, for the RIMLS stage below
+    square_outliers: {generate: {shape: square, n: 160, noise: 0.005, outliers: 0.05, seed: 3}}
+    star_outliers:   {generate: {shape: star, n: 200, noise: 0.005, outliers: 0.05, seed: 4}}
   sigmas: [0.04, 0.08, 0.16]
   resolution: 256
   margin: 0.15
   cutoff: 3.0
+
+rimls:
+  # Robust implicit MLS (issue 4): IMLS | RIMLS figures of these curves at the same sigma.
+  curves:
+    datasets: [square_outliers, star_outliers]
+    sigma: 0.06
+    kernel: gaussian
+    sigma_n: 0.4
+    sigma_r: 0.5
+    max_refit: 3

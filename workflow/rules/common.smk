@@ -86,3 +86,41 @@ def curve_targets():
         )
         targets.append(f"{RESULTS}/curves/{name}/figures/sweep.png")
     return targets
+
+
+# --- RIMLS (curves) -----------------------------------------------------------------
+
+
+def rimls_curve_datasets():
+    names = config["rimls"]["curves"]["datasets"]
+    known = curve_datasets()
+    for name in names:
+        if name not in known:
+            raise ValueError(
+                f"config rimls.curves.datasets: {name!r} is not in curves.datasets "
+                f"({', '.join(known)})"
+            )
+    return names
+
+
+def rimls_curve_args(wildcards=None):
+    """The `mlspipe field --method rimls` options from config['rimls']['curves']."""
+    c = config["rimls"]["curves"]
+    return (
+        f"--sigma {c['sigma']} --kernel {c['kernel']} --filter-scale {c['filter_scale']}"
+        f" --sigma-n {c['sigma_n']} --sigma-r {c['sigma_r']} --max-refit {c['max_refit']}"
+        f" --max-iters {c['max_iters']}"
+    )
+
+
+def rimls_imls_field(wildcards):
+    """The IMLS field at the same sigma (the curves stage's `field` rule makes it)."""
+    sigma = fmt(config["rimls"]["curves"]["sigma"])
+    return f"{RESULTS}/curves/{wildcards.dataset}/field/sigma~{sigma}.npz"
+
+
+def rimls_curve_targets():
+    return [
+        f"{RESULTS}/curves/{name}/figures/imls_vs_rimls.png"
+        for name in rimls_curve_datasets()
+    ]

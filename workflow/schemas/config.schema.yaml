@@ -49,6 +49,64 @@ properties:
         exclusiveMinimum: 0
         default: 3.0
         description: Support of the truncated Gaussian, in units of σ.
+  rimls:
+    type: object
+    default: {}
+    additionalProperties: false
+    description: "The RIMLS stage (exercise 1.5, issue 4): robust, feature-preserving implicit MLS."
+    properties:
+      curves:
+        type: object
+        default: {}
+        additionalProperties: false
+        description: >
+          RIMLS fields of 2D curves from curves.datasets, each shown beside the IMLS
+          field at the same sigma (mlspipe field --method rimls, mlspipe plot-fields).
+        properties:
+          datasets:
+            type: array
+            items: {type: string}
+            uniqueItems: true
+            default: []
+            description: Names from curves.datasets to run RIMLS on (none by default).
+          sigma:
+            type: number
+            exclusiveMinimum: 0
+            default: 0.06
+            description: >
+              Gaussian width σ of both panels, in the data's units (the library's own
+              default, 2 mean sample spacings, is 0.077 on the 160-sample square and 0.057 on
+              the 200-sample star).
+          kernel:
+            type: string
+            enum: [gaussian, meshlab]
+            default: gaussian
+            description: "Spatial weight: Gaussian with global σ, or MeshLab's compact kernel with a radius per sample."
+          filter_scale:
+            type: number
+            exclusiveMinimum: 0
+            default: 2.0
+            description: MeshLab kernel support in units of the per-sample radius d16/2 (kernel meshlab only).
+          sigma_n:
+            type: number
+            exclusiveMinimum: 0
+            default: 0.4
+            description: Width of the normal weight (0.5 sharp .. 2 smooth).
+          sigma_r:
+            type: number
+            minimum: 0
+            default: 0.5
+            description: Width of the residual weight relative to σ; 0 disables it (as MeshLab).
+          max_refit:
+            type: integer
+            minimum: 1
+            default: 3
+            description: Robust fits per evaluation at most, the first plain fit included.
+          max_iters:
+            type: integer
+            minimum: 1
+            default: 15
+            description: Projection steps per point at most (used for the log's sample-projection diagnostic).
 $defs:
   curve_dataset:
     type: object
