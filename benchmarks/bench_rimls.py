@@ -8,7 +8,7 @@ normalised-gradient step):
 * PyMeshLab: ``compute_mls_projection_rimls`` called the working way
   (:func:`mlspipe.reference.meshlab_mls_projection`), single-threaded;
 * ours: ``RIMLSSurface.meshlab(v, n).project(v)``, everything included (per-sample
-  radius, grid, projection), with the default stop rule (a step below 1e-9 of the
+  radius, grid, projection), with the default stop rule (a step below 1e-6 of the
   support ends the projection) and with ``tol=0`` (always 15 steps, as MeshLab).
 
 Times are the best of several runs (PyMeshLab at 449k: one run); peak memory is the

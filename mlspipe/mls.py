@@ -229,10 +229,11 @@ class RIMLSSurface:
     max_iters : int, optional
         Projection steps per point at most (default 15, MeshLab's MaxProjectionIters).
     tol : float, optional
-        Projection stops when a step is at most ``tol`` long. Default ``1e-9``
-        times the median support radius: well below any visible change, and
-        most points stop after 3-5 steps. 0 makes every point take ``max_iters``
-        steps, exactly as MeshLab (whose ProjectionAccuracy has no effect).
+        Projection stops when a step is at most ``tol`` long. Default ``1e-6``
+        times the median support radius (about 1e-8 of the bunny's diagonal, where
+        it changes MeshLab-mode results by at most 4e-10 diagonals); most points
+        stop after 2-4 steps. 0 makes every point take ``max_iters`` steps,
+        exactly as MeshLab does.
     step : {'gradient', 'normalized'}, optional
         ``'gradient'`` (default, the paper's): ``x - f grad f``; ``'normalized'``
         (MeshLab's): ``x - f grad f / |grad f|``.
@@ -310,7 +311,7 @@ class RIMLSSurface:
             kind = _rimls.COMPACT
         #: (n,) support radius of each sample's kernel
         self.support = support
-        self.tol = (1e-9 * float(np.median(support)) if tol is None else float(tol))
+        self.tol = (1e-6 * float(np.median(support)) if tol is None else float(tol))
         if not (np.isfinite(self.tol) and self.tol >= 0):
             raise ValueError(f"tol must be a finite number >= 0, got {tol!r}")
         self._grid = _rimls.prepare_samples(self.points, self.normals, support, scale, kind=kind)

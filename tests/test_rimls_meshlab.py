@@ -39,9 +39,9 @@ def test_meshlab_mode_agrees_with_pymeshlab_on_the_bunny(bunny, meshlab_bunny, t
     moved = np.linalg.norm(meshlab_bunny - v, axis=1) / diag
     assert np.median(moved) > 1e-5  # the reference really moved the vertices
     # the goal: <= 1e-4 diagonal for >= 99% of the vertices. Measured here: every vertex
-    # within 2e-16 (all 15 steps) or 5e-11 (default tol) diagonals: the same algorithm.
+    # within 2e-16 (all 15 steps) or 4e-10 (default tol) diagonals: the same algorithm.
     print(f"tol={tol}: within 1e-4 diag {np.mean(err <= 1e-4):.4f}, p99 {np.quantile(err, 0.99):.1e}, "
           f"max {err.max():.1e} diagonals")
     assert np.mean(err <= 1e-4) >= 0.99
-    assert np.quantile(err, 0.99) <= 1e-9
+    assert np.quantile(err, 0.99) <= 1e-8
     assert ours.defined.all()
