@@ -37,7 +37,7 @@ __all__ = ["build_grid", "knn_sqdist", "knn_cell_size"]
 
 # Dense cell tables are capped at this many cells per point (plus a floor): beyond
 # that the cell is enlarged, which only adds candidates, never loses neighbours.
-_CELLS_PER_POINT = 4
+_CELLS_PER_POINT = 8
 _MIN_CELLS = 1 << 16
 
 
@@ -84,7 +84,7 @@ def build_grid(points: FloatArray, cell: float):
     -------
     lo, cell, dims, start, order
         See the module docstring. ``cell`` may come back larger than asked when
-        the dense table would exceed ``4 n`` cells.
+        the dense table would exceed ``8 n`` cells.
     """
     points = np.ascontiguousarray(points, np.float64)
     n = points.shape[0]
@@ -210,6 +210,88 @@ def _knn_rings_one(spts, q, k, lo, cell, dims, start, out):
 
 
 @numba.njit(parallel=True, cache=True)
+def _knn_block(spts, k, lo, cell, dims, start, nblocks, out, unsure):
+    n = spts.shape[0]
+    for b in numba.prange(nblocks):
+        cap = 1024
+        buf = np.empty(cap)
+        small = np.empty(cap)
+        best = np.empty(k)
+        prev = -1.0
+        for q in range(b * n // nblocks, (b + 1) * n // nblocks):
+            x0 = spts[q, 0]
+            x1 = spts[q, 1]
+            x2 = spts[q, 2]
+            ci = min(max(_cell_coord(x0, lo[0], cell, dims[0]), 0), dims[0] - 1)
+            cj = min(max(_cell_coord(x1, lo[1], cell, dims[1]), 0), dims[1] - 1)
+            ck = min(max(_cell_coord(x2, lo[2], cell, dims[2]), 0), dims[2] - 1)
+            i0 = max(ci - 1, 0)
+            i1 = min(ci + 1, dims[0] - 1)
+            m = 0
+            for kk in range(max(ck - 1, 0), min(ck + 1, dims[2] - 1) + 1):
+                for jj in range(max(cj - 1, 0), min(cj + 1, dims[1] - 1) + 1):
+                    row = dims[0] * (jj + dims[1] * kk)
+                    s0 = start[row + i0]
+                    s1 = start[row + i1 + 1]
+                    if m + s1 - s0 > cap:
+                        cap = 2 * (m + s1 - s0)
+                        bigger = np.empty(cap)
+                        bigger[:m] = buf[:m]
+                        buf = bigger
+                        small = np.empty(cap)
+                    for s in range(s0, s1):
+                        d0 = spts[s, 0] - x0
+                        d1 = spts[s, 1] - x1
+                        d2 = spts[s, 2] - x2
+                        buf[m] = d0 * d0 + d1 * d1 + d2 * d2
+                        m += 1
+            if m < k:
+                unsure[q] = True
+                out[q] = 0.0
+                continue
+            # candidates below a guess of the answer (the previous point's, widened)
+            c = 0
+            if prev > 0.0:
+                thr = 1.5 * prev
+                for i in range(m):
+                    if buf[i] <= thr:
+                        small[c] = buf[i]
+                        c += 1
+            if c >= k:
+                found = 0
+                for i in range(c):
+                    found = _insert_k(best, found, small[i], k)
+            else:
+                found = 0
+                for i in range(m):
+                    found = _insert_k(best, found, buf[i], k)
+            kth = best[k - 1]
+            prev = kth
+            reach = min(x0 - (lo[0] + (ci - 1) * cell), lo[0] + (ci + 2) * cell - x0,
+                        x1 - (lo[1] + (cj - 1) * cell), lo[1] + (cj + 2) * cell - x1,
+                        x2 - (lo[2] + (ck - 1) * cell), lo[2] + (ck + 2) * cell - x2)
+            out[q] = kth
+            unsure[q] = kth > reach * reach
+
+
+@numba.njit(cache=True)
+def _insert_k(best, found, r2, k):
+    """Insert r2 into the ascending k-best list best[:found]; return the new count."""
+    if found < k:
+        pos = found
+        found += 1
+    elif r2 < best[k - 1]:
+        pos = k - 1
+    else:
+        return found
+    while pos > 0 and best[pos - 1] > r2:
+        best[pos] = best[pos - 1]
+        pos -= 1
+    best[pos] = r2
+    return found
+
+
+@numba.njit(parallel=True, cache=True)
 def _knn_rings_subset(spts, rows, k, lo, cell, dims, start, out):
     for r in numba.prange(rows.size):
         one = np.empty(1)
@@ -220,10 +302,12 @@ def _knn_rings_subset(spts, rows, k, lo, cell, dims, start, out):
 def knn_sqdist(points: FloatArray, k: int) -> FloatArray:
     """Squared distance from each point to its ``k``-th nearest point, itself included.
 
-    Exact: cells are visited nearest first and skipped once they cannot hold a
-    closer point; points whose answer is not certain after 4 rings of cells (sparse
-    spots) are finished by an exhaustive ring search. With fewer than ``k``
-    points, the farthest one is used.
+    Exact: the squared distances to the points of the 3 x 3 x 3 cells around each
+    point are gathered, the ``k``-th smallest is selected among those below a
+    threshold guessed from the previous point (points are visited in cell order),
+    and accepted if it is closer than the block's boundary; the other points
+    (sparse spots) are finished by a ring search. With fewer than ``k`` points,
+    the farthest one is used.
 
     Parameters
     ----------
@@ -238,13 +322,14 @@ def knn_sqdist(points: FloatArray, k: int) -> FloatArray:
     points = np.ascontiguousarray(points, np.float64)
     n = points.shape[0]
     k = int(min(k, n))
-    # cells about half the k-th distance: the best-first scan then visits few points
+    # cells of about the k-th distance: the 3 x 3 x 3 block around a point then
+    # usually holds its k nearest, among some 50 candidates
     lo, cell, dims, start, order = build_grid(points, 0.5 * knn_cell_size(points, k))
     spts = np.ascontiguousarray(points[order])
     sorted_out = np.empty(n)
     unsure = np.zeros(n, np.bool_)
     nblocks = max(1, min(n, 8 * numba.get_num_threads()))
-    _knn_best_first(spts, k, lo, cell, dims, start, _OFFSETS, nblocks, sorted_out, unsure)
+    _knn_block(spts, k, lo, cell, dims, start, nblocks, sorted_out, unsure)
     if unsure.any():
         # sparse spots: exact ring search for those points only
         redo = np.flatnonzero(unsure)
@@ -254,83 +339,3 @@ def knn_sqdist(points: FloatArray, k: int) -> FloatArray:
     out = np.empty(n)
     out[order] = sorted_out
     return out
-
-
-def _sorted_offsets(reach: int) -> np.ndarray:  # noqa: D401
-    """Cell offsets within Chebyshev distance ``reach``, sorted by their smallest possible
-    distance from a point of the centre cell (in cells): ``sum(max(|d| - 1, 0)^2)``."""
-    r = np.arange(-reach, reach + 1)
-    off = np.stack(np.meshgrid(r, r, r, indexing="ij"), -1).reshape(-1, 3)
-    lb = np.sum(np.maximum(np.abs(off) - 1, 0) ** 2, axis=1)
-    order = np.lexsort((np.abs(off).sum(axis=1), lb))
-    return np.ascontiguousarray(np.c_[off[order], lb[order]].astype(np.int64))
-
-
-@numba.njit(parallel=True, cache=True)
-def _knn_best_first(spts, k, lo, cell, dims, start, offsets, nblocks, out, unsure):
-    # offsets: (m, 4) int64 rows (di, dj, dk, conservative lower bound in cells^2), sorted
-    n = spts.shape[0]
-    reach = offsets[-1, 0]
-    c2 = cell * cell
-    for b in numba.prange(nblocks):
-        best = np.empty(k)
-        for q in range(b * n // nblocks, (b + 1) * n // nblocks):
-            x0 = spts[q, 0]
-            x1 = spts[q, 1]
-            x2 = spts[q, 2]
-            ci = min(max(_cell_coord(x0, lo[0], cell, dims[0]), 0), dims[0] - 1)
-            cj = min(max(_cell_coord(x1, lo[1], cell, dims[1]), 0), dims[1] - 1)
-            ck = min(max(_cell_coord(x2, lo[2], cell, dims[2]), 0), dims[2] - 1)
-            # position inside the own cell, for exact per-cell lower bounds
-            f0 = x0 - (lo[0] + ci * cell)
-            f1 = x1 - (lo[1] + cj * cell)
-            f2 = x2 - (lo[2] + ck * cell)
-            found = 0
-            done = False
-            for o in range(offsets.shape[0]):
-                if found == k and offsets[o, 3] * c2 > best[k - 1]:
-                    done = True
-                    break
-                di = offsets[o, 0]
-                dj = offsets[o, 1]
-                dk = offsets[o, 2]
-                ii = ci + di
-                jj = cj + dj
-                kk = ck + dk
-                if ii < 0 or jj < 0 or kk < 0 or ii >= dims[0] or jj >= dims[1] or kk >= dims[2]:
-                    continue
-                if found == k:
-                    # exact lower bound of the distance from x to this cell
-                    e = 0.0
-                    if di > 0:
-                        t = di * cell - f0
-                        e += t * t
-                    elif di < 0:
-                        t = f0 - (di + 1) * cell
-                        e += t * t
-                    if dj > 0:
-                        t = dj * cell - f1
-                        e += t * t
-                    elif dj < 0:
-                        t = f1 - (dj + 1) * cell
-                        e += t * t
-                    if dk > 0:
-                        t = dk * cell - f2
-                        e += t * t
-                    elif dk < 0:
-                        t = f2 - (dk + 1) * cell
-                        e += t * t
-                    if e >= best[k - 1]:
-                        continue
-                c = ii + dims[0] * (jj + dims[1] * kk)
-                found = _scan_knn(spts, start[c], start[c + 1], x0, x1, x2, best, found, k)
-            if not done:
-                # all offsets scanned: certain only if the k-th distance is within `reach` cells
-                if found == k and best[k - 1] <= (reach * cell) * (reach * cell):
-                    done = True
-            out[q] = best[found - 1] if found > 0 else 0.0
-            unsure[q] = not done
-
-
-#: Offsets of the best-first k-NN scan (4 rings of cells).
-_OFFSETS = _sorted_offsets(4)
