@@ -8,6 +8,9 @@ Public names
 IMLSSurface
     Implicit MLS surface (constant local fit) of oriented points, built once,
     evaluated anywhere (``mlspipe.mls``).
+RIMLSSurface, rimls_smooth
+    Robust, feature-preserving implicit MLS (Öztireli et al. 2009): evaluation,
+    projection, a MeshLab-compatible preset, and mesh smoothing (``mlspipe.mls``).
 RadiusSearch, Neighbors
     Open3D KD-tree radius search returning CSR arrays (``mlspipe.neighbors``).
 read_points, write_points
@@ -16,12 +19,14 @@ read_points, write_points
 
 __version__ = "0.1.0"
 
-__all__ = ["IMLSSurface", "MLSResult", "RadiusSearch", "Neighbors",
+__all__ = ["IMLSSurface", "MLSResult", "RIMLSSurface", "rimls_smooth", "RadiusSearch", "Neighbors",
            "read_points", "write_points", "__version__"]
 
 _LAZY = {
     "IMLSSurface": "mlspipe.mls",
     "MLSResult": "mlspipe.mls",
+    "RIMLSSurface": "mlspipe.mls",
+    "rimls_smooth": "mlspipe.mls",
     "RadiusSearch": "mlspipe.neighbors",
     "Neighbors": "mlspipe.neighbors",
     "read_points": "mlspipe.io",

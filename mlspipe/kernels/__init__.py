@@ -7,6 +7,11 @@ weights
 imls
     Implicit MLS with a constant local fit: f, grad f, on CSR neighbour lists and
     on regular 2D grids.
+rimls
+    Robust implicit MLS (Öztireli et al. 2009): refits, projection, MeshLab's
+    per-sample radius, a bilateral normal filter.
+cellgrid
+    Counting-sorted uniform cell grid and exact k-nearest-neighbour distances.
 """
 
 import os as _os
