@@ -9,7 +9,9 @@ normalised-gradient step):
   (:func:`mlspipe.reference.meshlab_mls_projection`), single-threaded;
 * ours: ``RIMLSSurface.meshlab(v, n).project(v)``, everything included (per-sample
   radius, grid, projection), with the default stop rule (a step below 1e-6 of the
-  support ends the projection) and with ``tol=0`` (always 15 steps, as MeshLab).
+  support ends the projection) and with ``tol=0`` (always 15 steps, as MeshLab);
+  on all cores, and on one thread (a per-core comparison with single-threaded
+  PyMeshLab, less sensitive to other load on the machine).
 
 Times are the best of several runs (PyMeshLab at 449k: one run); peak memory is the
 resident growth while the call runs. The last columns check that both give the same
@@ -29,6 +31,7 @@ from __future__ import annotations
 import argparse
 import os
 
+import numba
 import numpy as np
 from _common import bunny_levels, machine_line, measure, print_table
 
@@ -51,13 +54,19 @@ def main(argv=None) -> None:
                                     repeat=reps, warmup=0)
         t_ours, mem_ours, res = measure(lambda: RIMLSSurface.meshlab(v, n).project(v), repeat=3)
         t_15, _, res15 = measure(lambda: RIMLSSurface.meshlab(v, n, tol=0.0).project(v), repeat=3 if reps > 1 else 2)
+        threads = numba.get_num_threads()
+        numba.set_num_threads(1)
+        t_1, _, _ = measure(lambda: RIMLSSurface.meshlab(v, n).project(v), repeat=3 if reps > 1 else 2)
+        numba.set_num_threads(threads)
         diag = bbox_diagonal(v)
         err = np.linalg.norm(res.positions - ref, axis=1) / diag
         err15 = np.linalg.norm(res15.positions - ref, axis=1) / diag
         rows.append([f"{m:,}", t_ml, mem_ml, t_ours, t_ml / t_ours, mem_ours, float(res.iterations.mean()),
-                     t_15, t_ml / t_15, f"{np.mean(err <= 1e-4):.4f}", f"{max(err.max(), err15.max()):.1e}"])
+                     t_15, t_ml / t_15, t_1, t_ml / t_1, f"{np.mean(err <= 1e-4):.4f}",
+                     f"{max(err.max(), err15.max()):.1e}"])
     print_table(["vertices", "PyMeshLab s", "PyMeshLab MB", "ours s", "speed-up", "ours MB", "steps (mean)",
-                 "ours, 15 steps s", "speed-up (15 steps)", "within 1e-4 diag", "max diff / diag"], rows,
+                 "ours, 15 steps s", "speed-up (15 steps)", "ours, 1 thread s", "speed-up (1 thread)",
+                 "within 1e-4 diag", "max diff / diag"], rows,
                 title="RIMLS projection at MeshLab's settings (bunny and midpoint subdivisions)")
     print(f"load average after: {' '.join(f'{x:.2f}' for x in os.getloadavg())}")
 

@@ -18,7 +18,8 @@ Methods: IMLS (plain projection, 15 steps of x - f grad f) at sigma = 1 and 2 sa
 spacings; our RIMLS with the library defaults (``rimls_smooth``: bilateral normal
 pre-filter, Gaussian sigma = 2 spacings, sigma_n 0.4, sigma_r 0.5), without the
 pre-filter, and in MeshLab-compatible mode; PyMeshLab's RIMLS with its defaults and
-with the best setting found for fandisk (filter scale 4, sigma_n 0.5), and APSS.
+with the best setting found for fandisk (filter scale 4, sigma_n 0.5), APSS, and its
+Taubin, two-step and Laplacian mesh smoothing (defaults).
 
 Run: ``.venv/bin/python benchmarks/bench_rimls_quality.py``
 """
@@ -66,10 +67,31 @@ def methods(v, n):
     yield "PyMeshLab RIMLS (filter scale 4, sigma_n 0.5)", meshlab_mls_projection(
         v, n, v, filter_scale=4.0, sigma_n=0.5, projection_accuracy=0.0)
     yield "PyMeshLab APSS (defaults)", meshlab_mls_projection(v, n, v, method="apss")
+    for label, name in (("PyMeshLab Taubin (defaults)", "apply_coord_taubin_smoothing"),
+                        ("PyMeshLab two-step (defaults)", "apply_coord_two_steps_smoothing"),
+                        ("PyMeshLab Laplacian (defaults)", "apply_coord_laplacian_smoothing")):
+        yield label, meshlab_mesh_filter(v, faces_of[id(v)], name)
+
+
+faces_of: dict = {}
+
+
+def meshlab_mesh_filter(v, f, name):
+    """A PyMeshLab smoothing filter with its defaults, on the mesh (it must move the vertices)."""
+    import pymeshlab
+
+    ms = pymeshlab.MeshSet()
+    ms.add_mesh(pymeshlab.Mesh(vertex_matrix=v, face_matrix=f))
+    getattr(ms, name)()
+    out = np.array(ms.current_mesh().vertex_matrix(), np.float64)
+    if out.shape != v.shape or not np.any(out != v):
+        raise RuntimeError(f"PyMeshLab {name} did not move the vertices")
+    return out
 
 
 def table(name, clean, noisy, faces):
     n = vertex_normals(noisy, faces)
+    faces_of[id(noisy)] = faces
     sharp = sharp_edge_faces(clean, faces, angle=30)
     edge = float(np.linalg.norm(clean[faces[:, 0]] - clean[faces[:, 1]], axis=1).mean())
     rows = []
