@@ -288,12 +288,10 @@ class RIMLSSurface:
         self.filter_scale = positive(filter_scale, "filter_scale")
         self.radius_neighbors = int(radius_neighbors)
         n = self.points.shape[0]
-        k = min(self.radius_neighbors, n)
-        #: (n,) per-sample radius h_i = 2 sqrt(d_k^2 / k) (MeshLab's; d_16 / 2)
-        self.radius = _rimls.meshlab_radius(self.points, k)
-        #: mean sample spacing estimated from d_k (see ``sigma``)
-        self.spacing = _rimls.mean_spacing(self.points, k, dk=self.radius * np.sqrt(k) / 2.0)
+        self._radius = None
+        self._spacing = None
         if kernel == "gaussian":
+            # the k-NN pass (radius, spacing) only runs when something needs it
             self.sigma = (positive(sigma_spacing, "sigma_spacing") * self.spacing if sigma is None
                           else positive(sigma, "sigma"))
             if not self.sigma > 0:
@@ -315,6 +313,25 @@ class RIMLSSurface:
         if not (np.isfinite(self.tol) and self.tol >= 0):
             raise ValueError(f"tol must be a finite number >= 0, got {tol!r}")
         self._grid = _rimls.prepare_samples(self.points, self.normals, support, scale, kind=kind)
+
+    @property
+    def radius(self) -> FloatArray:
+        """(n,) MeshLab's per-sample radius ``h_i = 2 sqrt(d_k^2 / k)`` (``d_16 / 2``)."""
+        if self._radius is None:
+            from .kernels import rimls as _rimls
+
+            self._radius = _rimls.meshlab_radius(self.points, min(self.radius_neighbors, len(self.points)))
+        return self._radius
+
+    @property
+    def spacing(self) -> float:
+        """Mean sample spacing estimated from ``d_k`` (see ``sigma``)."""
+        if self._spacing is None:
+            from .kernels import rimls as _rimls
+
+            k = min(self.radius_neighbors, len(self.points))
+            self._spacing = _rimls.mean_spacing(self.points, k, dk=self.radius * np.sqrt(k) / 2.0)
+        return self._spacing
 
     @classmethod
     def meshlab(cls, points: ArrayLike, normals: ArrayLike, **overrides) -> "RIMLSSurface":
@@ -521,8 +538,20 @@ def rimls_smooth(vertices: ArrayLike, normals: ArrayLike, *, iterations: int = 1
     v = as_points(vertices, "vertices")
     n = unit_normals(normals, "normals", shape=v.shape)
     iterations = _int_at_least(iterations, 1, "iterations")
+    spacing = None
     if normal_filter:
-        n = filter_normals(v, n, **(normal_filter if isinstance(normal_filter, dict) else {}))
+        from .kernels import rimls as _rimls
+
+        nf = dict(normal_filter) if isinstance(normal_filter, dict) else {}
+        if nf.get("sigma") is None:
+            # one k-NN pass for both the filter's and the surface's data-scaled widths
+            spacing = _rimls.mean_spacing(v, min(16, len(v)))
+            nf["sigma"] = positive(nf.pop("sigma_spacing", 2.5), "sigma_spacing") * spacing
+        n = filter_normals(v, n, **nf)
+    if (spacing is not None and options.get("kernel", "gaussian") == "gaussian" and options.get("sigma") is None
+            and options.get("radius_neighbors", 16) == 16):
+        options = dict(options)
+        options["sigma"] = positive(options.pop("sigma_spacing", 2.0), "sigma_spacing") * spacing
     surf = RIMLSSurface(v, n, **options)
     cur = v
     last = None
