@@ -9,7 +9,7 @@ import pytest
 from scipy.spatial import cKDTree
 
 from mlspipe.kernels.rimls import meshlab_radius
-from mlspipe.mls import IMLSSurface, RIMLSSurface
+from mlspipe.mls import MESHLAB_RIMLS, IMLSSurface, RIMLSSurface, filter_normals, rimls_smooth
 
 
 # --- a brute-force RIMLS, one query at a time, straight from the paper's pseudo-code ----
@@ -234,3 +234,36 @@ def test_cli_defaults_match_the_library():
     params = inspect.signature(RIMLSSurface.__init__).parameters
     for key, value in RIMLS_DEFAULTS.items():
         assert params[key].default == value, key
+
+
+def test_normal_filter_denoises_without_rounding_an_edge(rng):
+    # two half-planes meeting at a right angle along the y axis, normals noisy by ~10 degrees
+    g = np.stack(np.meshgrid(np.linspace(-1, 1, 41), np.linspace(-1, 1, 41)), -1).reshape(-1, 2)
+    left, right = g[g[:, 0] < 0], g[g[:, 0] >= 0]
+    pts = np.r_[np.c_[left[:, 0], left[:, 1], np.zeros(len(left))],
+                np.c_[np.zeros(len(right)), right[:, 1], -right[:, 0]]]
+    true = np.r_[np.tile([0.0, 0.0, 1.0], (len(left), 1)), np.tile([1.0, 0.0, 0.0], (len(right), 1))]
+    noisy = true + 0.18 * rng.standard_normal(true.shape)
+    noisy /= np.linalg.norm(noisy, axis=1, keepdims=True)
+    out = filter_normals(pts, noisy)
+    angle = lambda a: np.degrees(np.arccos(np.clip(np.sum(a * true, axis=1), -1, 1)))  # noqa: E731
+    near_edge = np.abs(pts[:, 0]) + np.abs(pts[:, 2]) < 0.15
+    assert angle(out).mean() < 0.3 * angle(noisy).mean()
+    assert angle(out)[near_edge].mean() < 0.5 * angle(noisy)[near_edge].mean()  # not averaged across
+    np.testing.assert_allclose(np.linalg.norm(out, axis=1), 1.0, rtol=1e-12)
+
+
+def test_rimls_smooth_and_the_meshlab_preset(rng):
+    pts, nrm = noisy_sphere(rng, 3000, 3, noise=0.01)
+    a = RIMLSSurface.meshlab(pts, nrm).project(pts)
+    b, info = rimls_smooth(pts, nrm, normal_filter=False, **MESHLAB_RIMLS)
+    np.testing.assert_allclose(a.positions, b, rtol=0, atol=1e-12)  # normals renormalised twice: 1 ulp
+    assert info.defined.all()
+    # passes: the surface stays the one of the input points; a second pass starts from
+    # converged points and barely moves them
+    one, _ = rimls_smooth(pts, nrm, iterations=1)
+    two, last = rimls_smooth(pts, nrm, iterations=2)
+    assert np.abs(two - one).max() < 1e-6
+    assert np.abs(np.linalg.norm(two, axis=1) - 1).mean() < 0.5 * np.abs(np.linalg.norm(pts, axis=1) - 1).mean()
+    with pytest.raises(ValueError, match="iterations"):
+        rimls_smooth(pts, nrm, iterations=0)
