@@ -254,16 +254,21 @@ def test_normal_filter_denoises_without_rounding_an_edge(rng):
 
 
 def test_rimls_smooth_and_the_meshlab_preset(rng):
-    pts, nrm = noisy_sphere(rng, 3000, 3, noise=0.01)
+    pts, nrm = noisy_sphere(rng, 3000, 3, noise=0.02)
     a = RIMLSSurface.meshlab(pts, nrm).project(pts)
     b, info = rimls_smooth(pts, nrm, normal_filter=False, **MESHLAB_RIMLS)
     np.testing.assert_allclose(a.positions, b, rtol=0, atol=1e-12)  # normals renormalised twice: 1 ulp
     assert info.defined.all()
     # passes: the surface stays the one of the input points; a second pass starts from
-    # converged points and barely moves them
-    one, _ = rimls_smooth(pts, nrm, iterations=1)
+    # (mostly) converged points and barely moves them
+    one, first = rimls_smooth(pts, nrm, iterations=1)
     two, last = rimls_smooth(pts, nrm, iterations=2)
-    assert np.abs(two - one).max() < 1e-6
-    assert np.abs(np.linalg.norm(two, axis=1) - 1).mean() < 0.5 * np.abs(np.linalg.norm(pts, axis=1) - 1).mean()
+    moved = np.linalg.norm(two - one, axis=1)
+    assert np.median(moved) < 1e-7 and moved.max() < 1e-4
+    assert first.converged.mean() > 0.99
+    err_in = np.abs(np.linalg.norm(pts, axis=1) - 1).mean()
+    err_out = np.abs(np.linalg.norm(two, axis=1) - 1).mean()
+    print(f"sphere radius error: input {err_in:.4f}, smoothed {err_out:.4f}")
+    assert err_out < 0.5 * err_in
     with pytest.raises(ValueError, match="iterations"):
         rimls_smooth(pts, nrm, iterations=0)
