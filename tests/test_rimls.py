@@ -109,8 +109,8 @@ def test_without_robust_weights_equals_imls(rng, dim):
     points, normals = noisy_sphere(rng, 400 if dim == 2 else 2000, dim, noise=0.03)
     queries = 1.2 * rng.uniform(-1, 1, size=(500, dim))
     imls = IMLSSurface(points, normals, sigma=0.12)(queries)
-    for sigma_r in (0.0, math.inf):
-        res = RIMLSSurface(points, normals, sigma=0.12, sigma_n=math.inf, sigma_r=sigma_r)(queries)
+    for kw in (dict(sigma_n=math.inf, sigma_r=0.0), dict(sigma_n=math.inf, sigma_r=math.inf), dict(max_refit=1)):
+        res = RIMLSSurface(points, normals, sigma=0.12, **kw)(queries)
         np.testing.assert_array_equal(res.defined, imls.defined)
         np.testing.assert_allclose(res.value, imls.value, rtol=1e-12, atol=1e-14)
         np.testing.assert_allclose(res.gradient, imls.gradient, rtol=1e-12, atol=1e-12)
