@@ -164,14 +164,14 @@ def prepare_samples(points: FloatArray, normals: FloatArray, support: FloatArray
         :data:`GAUSSIAN` or :data:`COMPACT`.
     margin : float, optional
         Candidate lists are gathered this much wider than the support and kept
-        while a query moves less than it (default: a quarter of the median support).
+        while a query moves less than it (default: a tenth of the median support).
     """
     dim = points.shape[1]
     p3, n3 = _pad3(points), _pad3(normals)
     support = np.ascontiguousarray(support, np.float64)
     scale = np.ascontiguousarray(scale, np.float64)
     if margin is None:
-        margin = 0.25 * float(np.median(support))
+        margin = 0.1 * float(np.median(support))
     lo, cell, dims, start, order = build_grid(p3, float(support.max()) + margin)
     sup, sca = support[order].copy(), scale[order].copy()
     return SampleGrid(lo, cell, dims, start, order, np.ascontiguousarray(p3[order]),
