@@ -15,6 +15,7 @@ if not workflow.overwrite_configfiles:
 include: "workflow/rules/common.smk"
 include: "workflow/rules/curves.smk"
 include: "workflow/rules/warps.smk"
+include: "workflow/rules/rimls.smk"
 
 
 rule all:
@@ -22,3 +23,4 @@ rule all:
     input:
         curve_targets(),
         warp_targets(),
+        rimls_curve_targets(),
