@@ -3,6 +3,8 @@ stays closer to the true polygon than IMLS's and keeps the corners; the CLI runs
 
 from __future__ import annotations
 
+import functools
+
 import numpy as np
 import pytest
 from scipy.spatial import cKDTree
@@ -28,17 +30,6 @@ def dense_polygon(v, n=4000):
     return v[i] + ((s - cum[i]) / (cum[i + 1] - cum[i]))[:, None] * e[i]
 
 
-def curve_errors(field, corners):
-    """Hausdorff distance, 95th percentile of both one-sided distances, and worst corner
-    distance between the main zero-level curve (the polyline with most vertices; each
-    isolated outlier adds a small separate loop) and the true polygon."""
-    x, y, f, ok = field
-    curve = max(zero_level_set(x, y, f, ok), key=len)
-    truth = dense_polygon(corners)
-    a, b = cKDTree(truth).query(curve)[0], cKDTree(curve).query(truth)[0]
-    return max(a.max(), b.max()), np.percentile(np.r_[a, b], 95), cKDTree(curve).query(corners)[0].max()
-
-
 def fields(points, normals):
     x, y = grid_axes(points, resolution=256, margin=0.15)
     rimls = RIMLSSurface(points, normals)  # library defaults: sigma = 2 spacings, sigma_n 0.4, sigma_r 0.5
@@ -46,36 +37,71 @@ def fields(points, normals):
     return (x, y, *rimls.grid(x, y)), (x, y, *imls.grid(x, y))
 
 
-# The default Snakemake run uses these two data sets (config.yaml, curves.datasets).
-@pytest.mark.parametrize("shape, corners, kwargs, measured", [
-    ("square", SQUARE, dict(n=160, seed=3), (0.0089, 0.0319)),
-    ("star", STAR, dict(n=200, seed=4), (0.0113, 0.0246)),
-])
-def test_rimls_curve_is_closer_to_the_polygon_than_imls(shape, corners, kwargs, measured):
-    gen = square if shape == "square" else star
-    points, normals = gen(noise=0.005, outliers=0.05, **kwargs)
-    f_rimls, f_imls = fields(points, normals)
-    h_r, p_r, c_r = curve_errors(f_rimls, corners)
-    h_i, p_i, c_i = curve_errors(f_imls, corners)
-    print(f"{shape}: Hausdorff RIMLS {h_r:.4f} IMLS {h_i:.4f}; p95 {p_r:.4f} {p_i:.4f}; corners {c_r:.4f} {c_i:.4f}")
-    # measured Hausdorff (RIMLS, IMLS at the same sigma): square 0.0089, 0.0319; star 0.0113, 0.0246
-    assert h_r <= 0.6 * h_i
-    assert p_r <= 0.6 * p_i
-    # corners kept: the curve passes within half a sample spacing of every true corner
-    spacing = RIMLSSurface(points, normals).spacing
-    assert c_r <= 0.5 * spacing and c_r <= 0.015
+SEEDS = range(1, 11)
+SHAPES = {"square": (square, SQUARE, 160), "star": (star, STAR, 200)}
 
 
-def test_rimls_curve_is_closer_in_the_95th_percentile_on_every_seed():
-    # The Hausdorff distance is a maximum: on some seeds an outlier lying next to the
-    # curve grows a spur of the zero set (for both methods, sometimes longer for RIMLS;
-    # docs/rimls.md). The bulk of the curve is closer for RIMLS on every seed tried.
-    for seed in range(1, 6):
-        for gen, corners in ((square, SQUARE), (star, STAR)):
-            points, normals = gen(noise=0.005, outliers=0.05, seed=seed)
-            f_rimls, f_imls = fields(points, normals)
-            p_r, p_i = curve_errors(f_rimls, corners)[1], curve_errors(f_imls, corners)[1]
-            assert p_r <= 0.6 * p_i, (gen.__name__, seed, p_r, p_i)  # measured ratios 0.3-0.5
+@functools.lru_cache(maxsize=None)
+def errors(shape, seed):
+    """(RIMLS, IMLS) errors of one seeded noisy polygon with 5% outliers, each a dict with
+    the two one-sided maxima, their maximum (Hausdorff), p95 and the worst corner."""
+    gen, corners, n = SHAPES[shape]
+    points, normals = gen(n, noise=0.005, outliers=0.05, seed=seed)
+    truth = dense_polygon(corners)
+    out = []
+    for field in fields(points, normals):
+        x, y, f, ok = field
+        curve = max(zero_level_set(x, y, f, ok), key=len)
+        to_truth = cKDTree(truth).query(curve)[0]     # reconstruction -> polygon
+        to_curve = cKDTree(curve).query(truth)[0]     # polygon -> reconstruction
+        out.append(dict(to_truth=to_truth.max(), to_curve=to_curve.max(),
+                        hausdorff=max(to_truth.max(), to_curve.max()),
+                        p95=np.percentile(np.r_[to_truth, to_curve], 95),
+                        corner=cKDTree(curve).query(corners)[0].max()))
+    return tuple(out)
+
+
+# Measured over seeds 1-10 (docs/rimls.md): RIMLS / IMLS at the same sigma.
+@pytest.mark.parametrize("shape", sorted(SHAPES))
+def test_true_polygon_is_closer_to_the_rimls_curve_on_every_seed(shape):
+    # how far the true polygon is from the reconstruction: ratio 0.33-0.81 measured
+    for seed in SEEDS:
+        r, i = errors(shape, seed)
+        assert r["to_curve"] <= 0.85 * i["to_curve"], (shape, seed, r, i)
+
+
+@pytest.mark.parametrize("shape", sorted(SHAPES))
+def test_rimls_curve_is_closer_in_the_95th_percentile_on_every_seed(shape):
+    # the bulk of the curve, both ways: ratio 0.28-0.50 measured
+    for seed in SEEDS:
+        r, i = errors(shape, seed)
+        assert r["p95"] <= 0.55 * i["p95"], (shape, seed, r, i)
+
+
+def test_square_hausdorff_is_smaller_with_rimls_on_every_seed():
+    # ratio 0.28-0.93 measured
+    for seed in SEEDS:
+        r, i = errors("square", seed)
+        assert r["hausdorff"] < i["hausdorff"], (seed, r, i)
+
+
+@pytest.mark.parametrize("shape", sorted(SHAPES))
+def test_rimls_keeps_the_corners(shape):
+    # every true corner within 0.023 of the RIMLS curve (sample spacing about 0.03-0.04)
+    for seed in SEEDS:
+        r, _ = errors(shape, seed)
+        assert r["corner"] <= 0.025, (shape, seed, r)
+
+
+@pytest.mark.xfail(strict=True, reason=(
+    "known limitation: an outlier lying next to the star grows a spur of the zero set; on "
+    "seeds 5, 7-10 the spur joins the main RIMLS curve and the two-sided Hausdorff distance "
+    "is larger than IMLS's (0.05-0.23 against 0.025-0.14), although the polygon-to-curve "
+    "distance and p95 are better on every seed. See docs/rimls.md."))
+def test_star_hausdorff_is_smaller_with_rimls_on_every_seed():
+    for seed in SEEDS:
+        r, i = errors("star", seed)
+        assert r["hausdorff"] < i["hausdorff"], (seed, r, i)
 
 
 def test_field_cli_rimls(tmp_path):
