@@ -16,6 +16,7 @@ include: "workflow/rules/common.smk"
 include: "workflow/rules/curves.smk"
 include: "workflow/rules/meshes.smk"
 include: "workflow/rules/warps.smk"
+include: "workflow/rules/rimls.smk"
 
 
 rule all:
@@ -24,3 +25,4 @@ rule all:
         curve_targets(),
         mesh_targets(),
         warp_targets(),
+        rimls_curve_targets(),

@@ -251,7 +251,7 @@ def diffuse_normals(normals: ArrayLike, faces: ArrayLike, *, scale: float, mean_
 def project_imls(points: FloatArray, normals: FloatArray, queries: FloatArray, *, sigma: float,
                  iterations: int, cutoff: float = 3.0, progress: bool = False, **_unused):
     """Project ``queries`` onto the IMLS surface of ``points``/``normals``
-    (:meth:`mlspipe.mls.IMLSSurface.project`). Returns its ``Projection``."""
+    (:meth:`mlspipe.mls.IMLSSurface.project`). Returns its ``IMLSProjection``."""
     from .mls import IMLSSurface
 
     return IMLSSurface(points, normals, sigma=sigma, cutoff=cutoff).project(
@@ -259,8 +259,8 @@ def project_imls(points: FloatArray, normals: FloatArray, queries: FloatArray, *
 
 
 #: Projection methods by name: ``fn(points, normals, queries, *, sigma, iterations, **options)``
-#: returning an object with ``points``, ``undefined`` and ``researched`` (a
-#: :class:`mlspipe.mls.Projection`).
+#: returning an object with ``positions`` and ``defined`` (as :class:`mlspipe.mls.Projection`
+#: and :class:`mlspipe.mls.IMLSProjection`; ``researched`` is optional).
 METHODS: dict[str, Callable[..., Any]] = {"imls": project_imls}
 
 
@@ -349,7 +349,7 @@ def smooth_arrays(vertices: ArrayLike, faces: ArrayLike, normals: ArrayLike | No
         first = project(v[samples], nrm[samples], v[samples], sigma=FIRST_SIGMA_EDGES * e,
                         iterations=FIRST_ITERATIONS, **opts)
         v1 = v.copy()
-        v1[samples] = first.points
+        v1[samples] = first.positions
         n1, ok1 = vertex_normals(v1, f)
         nrm = diffuse_normals(n1, f, scale=REFINE_SCALE_EDGES * e, mean_edge=e, valid=ok1 & valid)
         nrm[~(ok1 & valid)] = 0.0
@@ -359,9 +359,9 @@ def smooth_arrays(vertices: ArrayLike, faces: ArrayLike, normals: ArrayLike | No
              sigma, iterations, samples.size)
     res = project(v[samples], nrm[samples], v[queries], sigma=sigma, iterations=iterations, **opts)
     out = v.copy()
-    out[queries] = res.points
-    info["undefined"] = int(np.count_nonzero(res.undefined))
-    info["researched"] = int(res.researched)
+    out[queries] = res.positions
+    info["undefined"] = int(np.count_nonzero(~res.defined))
+    info["researched"] = int(getattr(res, "researched", 0))
     if bias_correction and iterations > 0:
         n2, ok2 = vertex_normals(out, f) if f.size else (nrm, valid)
         if f.size and e is not None:
@@ -369,8 +369,8 @@ def smooth_arrays(vertices: ArrayLike, faces: ArrayLike, normals: ArrayLike | No
         keep = np.flatnonzero(ok2 & np.isin(np.arange(len(v)), queries))
         log.info("bias correction: projecting the result onto its own MLS surface")
         again = project(out[keep], n2[keep], out[keep], sigma=sigma, iterations=iterations, **opts)
-        fine = ~again.undefined
-        offset = out[keep[fine]] - again.points[fine]
+        fine = again.defined
+        offset = out[keep[fine]] - again.positions[fine]
         # the estimate is first order: where P moves far (thin parts, sheets close to each
         # other) it is not an offset of the surface any more; clip it
         length = np.linalg.norm(offset, axis=1, keepdims=True)

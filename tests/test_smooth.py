@@ -51,8 +51,8 @@ def test_projection_equals_brute_force_loop(rng):
             want = np.array([brute_force_projection(p, nu, x, sigma=0.2, cutoff=3.0, iterations=iterations)
                              for x in q])
             # the kernel's exp is a polynomial accurate to 1e-12 (relative); sums are reordered
-            np.testing.assert_allclose(got.points, want, rtol=0, atol=1e-11)
-            assert not got.undefined.any()
+            np.testing.assert_allclose(got.positions, want, rtol=0, atol=1e-11)
+            assert got.defined.all()
             assert (got.iterations == iterations).all()
     assert surf.project(q, iterations=3, margin=0.005, cell=0.05).researched > 0
 
@@ -63,7 +63,7 @@ def test_projection_agrees_with_field_evaluation(rng):
     q = 1.07 * unit_sphere_points(rng, 50)
     res = surf(q)
     step = q - res.value[:, None] * res.gradient
-    np.testing.assert_allclose(surf.project(q, iterations=1).points, step, atol=1e-12)
+    np.testing.assert_allclose(surf.project(q, iterations=1).positions, step, atol=1e-12)
 
 
 def test_noisy_sphere_projects_onto_its_radius(rng):
@@ -72,7 +72,7 @@ def test_noisy_sphere_projects_onto_its_radius(rng):
     noisy = p * (1 + 0.01 * rng.standard_normal((len(p), 1)))
     surf = IMLSSurface(noisy, p, sigma=0.1)
     start = 1.05 * p[:500]  # 0.05 outside the sphere
-    out = surf.project(start, iterations=8).points
+    out = surf.project(start, iterations=8).positions
     r = np.linalg.norm(out, axis=1)
     # constant-fit IMLS on a sphere sits about sigma^2 / (2R) = 0.005 outside it;
     # the noise averages out to well below its 0.01 level
@@ -87,10 +87,10 @@ def test_plane_is_a_fixed_point(rng):
     n = np.tile([0.0, 0.0, 1.0], (len(p), 1))
     surf = IMLSSurface(p, n, sigma=0.08)
     out = surf.project(p, iterations=5)
-    np.testing.assert_allclose(out.points, p, atol=1e-14)
+    np.testing.assert_allclose(out.positions, p, atol=1e-14)
     # points off the plane go straight onto it in one step
     q = p[:100] + np.c_[np.zeros((100, 2)), rng.uniform(-0.05, 0.05, 100)]
-    np.testing.assert_allclose(surf.project(q, iterations=1).points, p[:100], atol=1e-14)
+    np.testing.assert_allclose(surf.project(q, iterations=1).positions, p[:100], atol=1e-14)
 
 
 def test_isolated_vertices_stay_put(rng):
@@ -99,9 +99,9 @@ def test_isolated_vertices_stay_put(rng):
     far = np.array([[5.0, 0.0, 0.0], [0.0, -4.0, 2.0]])
     q = np.vstack([1.05 * p[:10], far])
     res = surf.project(q, iterations=4)
-    np.testing.assert_array_equal(res.points[-2:], far)
-    assert res.undefined.tolist() == [False] * 10 + [True, True]
-    assert np.isfinite(res.points).all()
+    np.testing.assert_array_equal(res.positions[-2:], far)
+    assert res.defined.tolist() == [True] * 10 + [False, False]
+    assert np.isfinite(res.positions).all()
 
 
 def test_isolated_mesh_vertex_is_not_moved():
@@ -117,11 +117,11 @@ def test_projection_2d_and_edge_cases(rng):
     t = np.linspace(0, 2 * np.pi, 300, endpoint=False)
     c = np.c_[np.cos(t), np.sin(t)]
     surf = IMLSSurface(c, c, sigma=0.1)
-    out = surf.project(1.05 * c[:20], iterations=6).points
+    out = surf.project(1.05 * c[:20], iterations=6).positions
     assert out.shape == (20, 2)
     assert np.abs(np.linalg.norm(out, axis=1) - 1).max() < 0.01
-    assert surf.project(np.zeros((0, 2)), iterations=3).points.shape == (0, 2)
-    np.testing.assert_array_equal(surf.project(c[:3] * 2, iterations=0).points, c[:3] * 2)
+    assert surf.project(np.zeros((0, 2)), iterations=3).positions.shape == (0, 2)
+    np.testing.assert_array_equal(surf.project(c[:3] * 2, iterations=0).positions, c[:3] * 2)
     with pytest.raises(ValueError, match="iterations"):
         surf.project(c, iterations=-1)
 
@@ -152,7 +152,7 @@ def test_given_sigma_uses_exactly_the_file_normals(rng):
     tilted = np.tile([0.0, 0.3, 4.0], (len(plane), 1))  # non-unit, tilted: must be used as given (renormalised)
     res = smooth_arrays(plane, faces, tilted, sigma=0.2, iterations=1)
     surf = IMLSSurface(plane, tilted, sigma=0.2)
-    np.testing.assert_allclose(res.vertices, surf.project(plane, iterations=1).points, atol=1e-14)
+    np.testing.assert_allclose(res.vertices, surf.project(plane, iterations=1).positions, atol=1e-14)
     assert res.info["normals"] == "file"
     # asking for face normals ignores the file's
     res2 = smooth_arrays(plane, faces, tilted, sigma=0.2, iterations=1, normal_mode="faces")
@@ -209,7 +209,7 @@ def test_cli_smooth_round_trip(tmp_path, small_mesh, ext):
     assert src.read_bytes() == before
     got = read_mesh(out)
     np.testing.assert_array_equal(got.faces, f)
-    want = IMLSSurface(v, n, sigma=0.25).project(v, iterations=3).points  # the file's normals define f
+    want = IMLSSurface(v, n, sigma=0.25).project(v, iterations=3).positions  # the file's normals define f
     np.testing.assert_allclose(got.vertices, want, atol=1e-12)
     assert np.isfinite(got.vertices).all()
     assert "0 vertices undefined" in proc.stderr
