@@ -28,7 +28,7 @@ meshes:
   auto: false
   method: imls
   cutoff: 3.0
-  format: off
+  format: "off"   # quoted: a bare off is YAML for false
   render: {enabled: true, size: 480, view: [0.0, 0.0, 1.0]}
   compare: {enabled: true, filters: [rimls, apss, taubin, laplacian, two_step], filter_scale: 4.0}
 warps:

@@ -89,3 +89,47 @@ def test_tiny_run_in_a_temporary_directory(tmp_path):
     # a second run has nothing to do
     again = snakemake("--cores", "2", "--configfile", cfg, "--directory", tmp_path, "-n")
     assert "Nothing to be done" in again.stdout + again.stderr
+
+
+# --- meshes stage ---------------------------------------------------------------------------
+
+TINY_MESH = {"curves": {"datasets": {"sq": {"generate": {"shape": "square", "n": 40, "seed": 1}}}, "sigmas": [0.3],
+                        "resolution": 16},
+             "meshes": {"datasets": {"ball": {"source": "primitive:sphere", "resolution": 12, "noise": 0.01,
+                                              "seed": 3}},
+                        "sigmas": [2.0], "iterations": [2], "auto": True, "format": "off",
+                        "render": {"enabled": False},
+                        "compare": {"filters": ["laplacian"]}}}
+
+
+def test_default_config_plans_the_mesh_stage(tmp_path):
+    proc = snakemake("-n", "--cores", "1", "--configfile", REPO / "config.yaml", "--directory", tmp_path)
+    out = proc.stdout + proc.stderr
+    for target in ("results/meshes/bunny/smooth/sigma~auto_iters~auto.ply",
+                   "results/meshes/bunny/smooth/sigma~2.5_iters~5.ply",
+                   "results/meshes/sphere/figures/smooth_sigma~1.5_iters~5.png",
+                   "results/meshes/bunny/tables/compare.csv", "results/meshes/bunny/figures/compare.png"):
+        assert target in out, target
+
+
+def test_exercise_config_writes_smoothed_off_files(shared_data, tmp_path):
+    proc = snakemake("-n", "--cores", "1", "--configfile", REPO / "config" / "exercise.yaml",
+                     "--config", f"shared_data={shared_data}", "--directory", tmp_path)
+    out = proc.stdout + proc.stderr
+    assert "results/meshes/bunny/smooth/sigma~2_iters~3.off" in out
+    assert "results/meshes/cat/smooth/sigma~1_iters~3.off" in out
+
+
+@pytest.mark.slow
+def test_tiny_mesh_run(tmp_path):
+    cfg = write_config(tmp_path / "tiny.yaml", TINY_MESH)
+    snakemake("--cores", "2", "--configfile", cfg, "--directory", tmp_path)
+    res = tmp_path / "results" / "meshes" / "ball"
+    assert sorted(p.name for p in (res / "smooth").glob("*.off")) == ["sigma~2_iters~2.off",
+                                                                      "sigma~auto_iters~auto.off"]
+    import csv
+
+    rows = list(csv.DictReader(open(res / "tables" / "compare.csv")))
+    assert [r["method"] for r in rows][:2] == ["input (noisy)", "meshlab laplacian"]
+    assert len(rows) == 4 and (res / "figures" / "compare.png").exists()
+    assert (tmp_path / "results" / "logs" / "smooth_mesh" / "ball_sigma~2_iters~2.log").exists()

@@ -64,10 +64,10 @@ properties:
           (.off, .ply, .obj; '{shared_data}' expands). Optional seeded Gaussian noise
           makes the source the clean ground truth; each dataset may override the
           sweep lists.
-        default:
-          bunny: {source: "pymeshlab:bunny.obj", noise: 0.005, seed: 1}
+          Empty (the default) skips the stage; config.yaml names the pymeshlab
+          bunny with noise and a noisy sphere.
+        default: {}
         additionalProperties: {$ref: "#/$defs/mesh_dataset"}
-        minProperties: 1
       sigmas:
         type: array
         description: Gaussian widths σ of the sweep, in mean edge lengths of the input mesh.
@@ -95,7 +95,7 @@ properties:
         description: Support of the truncated Gaussian, in units of σ.
       format:
         type: string
-        enum: [ply, off, obj]
+        enum: [ply, "off", obj]
         default: ply
         description: File format of the meshes written by the stage.
       render:
