@@ -21,8 +21,8 @@ meshes:
   # cat: unit, with a boundary). A given sigma means the file's normals define f, as in
   # the exercise. The smoothed meshes are written as .off.
   datasets:
-    bunny: {source: "{shared_data}/meshes/exercise/bunny.off"}
-    cat:   {source: "{shared_data}/meshes/exercise/cat.off"}
+    ex_bunny: {source: "{shared_data}/meshes/exercise/bunny.off"}
+    ex_cat:   {source: "{shared_data}/meshes/exercise/cat.off"}
   sigmas: [1.0, 2.0]      # in mean edge lengths
   iterations: [3]
   auto: false

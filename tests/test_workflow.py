@@ -116,8 +116,8 @@ def test_exercise_config_writes_smoothed_off_files(shared_data, tmp_path):
     proc = snakemake("-n", "--cores", "1", "--configfile", REPO / "config" / "exercise.yaml",
                      "--config", f"shared_data={shared_data}", "--directory", tmp_path)
     out = proc.stdout + proc.stderr
-    assert "results/meshes/bunny/smooth/sigma~2_iters~3.off" in out
-    assert "results/meshes/cat/smooth/sigma~1_iters~3.off" in out
+    assert "results/meshes/ex_bunny/smooth/sigma~2_iters~3.off" in out
+    assert "results/meshes/ex_cat/smooth/sigma~1_iters~3.off" in out
 
 
 @pytest.mark.slow
