@@ -122,11 +122,13 @@ class RadiusSearch:
         return Neighbors(indptr, idx[keep].astype(np.int64), d2[keep].astype(np.float64))
 
     def query_chunks(self, queries: ArrayLike, *, target_pairs: int = 1 << 23,
-                     first_chunk: int = 8192) -> Iterator[tuple[slice, Neighbors]]:
+                     first_chunk: int = 8192, max_chunk: int = 1 << 16) -> Iterator[tuple[slice, Neighbors]]:
         """Query in chunks so that memory stays bounded.
 
         Chunk sizes adapt so that each chunk holds about ``target_pairs``
-        neighbour pairs (16 bytes each in the CSR arrays).
+        neighbour pairs (16 bytes each in the CSR arrays). A chunk is at most twice
+        the previous one and at most ``max_chunk`` queries, so that a sparse stretch
+        of queries (an empty corner of a grid) cannot make the next, dense chunk huge.
 
         Yields
         ------
@@ -142,5 +144,5 @@ class RadiusSearch:
             nb = self.query(q[start:stop])
             yield slice(start, stop), nb
             per_query = max(nb.indices.size / (stop - start), 1.0)
-            size = int(np.clip(target_pairs / per_query, 256, 1 << 20))
+            size = int(np.clip(target_pairs / per_query, 256, min(2 * size, max_chunk)))
             start = stop
