@@ -14,6 +14,7 @@ if not workflow.overwrite_configfiles:
 
 include: "workflow/rules/common.smk"
 include: "workflow/rules/curves.smk"
+include: "workflow/rules/meshes.smk"
 include: "workflow/rules/warps.smk"
 include: "workflow/rules/rimls.smk"
 
@@ -22,5 +23,6 @@ rule all:
     default_target: True
     input:
         curve_targets(),
+        mesh_targets(),
         warp_targets(),
         rimls_curve_targets(),

@@ -16,6 +16,21 @@ curves:
   margin: 0.1
   cutoff: 3.0
 
+meshes:
+  # The exercise's meshes with their own NOFF normals (bunny: not unit length, renormalised;
+  # cat: unit, with a boundary). A given sigma means the file's normals define f, as in
+  # the exercise. The smoothed meshes are written as .off.
+  datasets:
+    ex_bunny: {source: "{shared_data}/meshes/exercise/bunny.off"}
+    ex_cat:   {source: "{shared_data}/meshes/exercise/cat.off"}
+  sigmas: [1.0, 2.0]      # in mean edge lengths
+  iterations: [3]
+  auto: false
+  method: imls
+  cutoff: 3.0
+  format: "off"   # quoted: a bare off is YAML for false
+  render: {enabled: true, size: 480, view: [0.0, 0.0, 1.0]}
+  compare: {enabled: true, filters: [rimls, apss, taubin, laplacian, two_step], filter_scale: 4.0}
 warps:
   # The exercise's gingerbread man (348 x 404, RGB on white). Handle sets in the spirit of
   # the paper's Fig. 1, at the figure's joints in pixel coordinates (x right, y down):
