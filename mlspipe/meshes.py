@@ -277,7 +277,8 @@ ITERATIONS = 8
 NORMAL_SCALE_EDGES = 4.0
 FIRST_SIGMA_EDGES = 2.0
 FIRST_ITERATIONS = 5
-REFINE_SCALE_EDGES = 2.0
+REFINE_SCALE_EDGES = 3.0
+BIAS_SCALE_EDGES = 2.0
 #: Largest bias correction, in units of sigma.
 BIAS_CLIP_SIGMA = 0.25
 
@@ -288,11 +289,51 @@ def auto_parameters(vertices: ArrayLike, faces: ArrayLike) -> AutoParameters:
     return AutoParameters(SIGMA_EDGES * e, ITERATIONS, NORMAL_SCALE_EDGES * e, e)
 
 
+TANGENTIAL_ROUNDS = 4
+TANGENTIAL_WEIGHT = 0.5
+TANGENTIAL_ITERATIONS = 3
+
+
+def _relax_tangentially(vertices, faces, movable, *, rounds, weight, reproject):
+    """Even out the vertices within the surface, then put them back on it.
+
+    Projection removes the normal part of the noise only; the tangential part stays
+    and folds triangles. Each round moves every movable vertex by ``weight`` times the
+    tangential part of (mean of its neighbours - itself), then projects it onto the
+    MLS surface again (``reproject``), so the surface itself is not smoothed further.
+    """
+    import scipy.sparse as sp
+
+    n = len(vertices)
+    i = np.concatenate([faces[:, 0], faces[:, 1], faces[:, 2], faces[:, 1], faces[:, 2], faces[:, 0]])
+    j = np.concatenate([faces[:, 1], faces[:, 2], faces[:, 0], faces[:, 0], faces[:, 1], faces[:, 2]])
+    adj = sp.csr_matrix((np.ones(i.size), (i, j)), shape=(n, n))
+    adj.data[:] = 1.0                                   # each neighbour once (edges are shared)
+    degree = np.asarray(adj.sum(axis=1)).ravel()
+    has = degree > 0
+    out = vertices.copy()
+    move = np.zeros(n, bool)
+    move[movable] = True
+    move &= has
+    for _ in range(rounds):
+        nrm, ok = vertex_normals(out, faces)
+        d = np.zeros_like(out)
+        d[has] = (adj @ out)[has] / degree[has, None] - out[has]
+        d -= np.einsum("ij,ij->i", d, nrm)[:, None] * nrm
+        sel = np.flatnonzero(move & ok)
+        moved = out[sel] + weight * d[sel]
+        res = reproject(moved)
+        keep = res.defined
+        out[sel[keep]] = res.positions[keep]
+    log.info("tangential relaxation: %d rounds (weight %g), each followed by a projection", rounds, weight)
+    return out
+
+
 def smooth_arrays(vertices: ArrayLike, faces: ArrayLike, normals: ArrayLike | None = None, *,
                   sigma: float | None = None, iterations: int | None = None, normal_mode: str = "auto",
                   normal_scale: float | None = None, bias_correction: bool | None = None,
                   method: str = "imls", cutoff: float = 3.0, progress: bool = False,
-                  **method_options) -> SmoothResult:
+                  tangential: int | None = None, **method_options) -> SmoothResult:
     """Smooth a mesh given as arrays; see :func:`smooth` for the parameters."""
     from ._validate import positive
 
@@ -362,10 +403,19 @@ def smooth_arrays(vertices: ArrayLike, faces: ArrayLike, normals: ArrayLike | No
     out[queries] = res.positions
     info["undefined"] = int(np.count_nonzero(~res.defined))
     info["researched"] = int(getattr(res, "researched", 0))
+    if tangential is None:
+        tangential = TANGENTIAL_ROUNDS if mode == "refined" else 0
+    elif int(tangential) != tangential or tangential < 0:
+        raise ValueError(f"tangential must be an integer >= 0, got {tangential!r}")
+    if tangential and f.size:
+        out = _relax_tangentially(out, f, queries, rounds=int(tangential), weight=TANGENTIAL_WEIGHT,
+                                  reproject=lambda q: project(v[samples], nrm[samples], q, sigma=sigma,
+                                                              iterations=TANGENTIAL_ITERATIONS, **opts))
+    info["tangential"] = int(tangential or 0)
     if bias_correction and iterations > 0:
         n2, ok2 = vertex_normals(out, f) if f.size else (nrm, valid)
         if f.size and e is not None:
-            n2 = diffuse_normals(n2, f, scale=min(REFINE_SCALE_EDGES * e, sigma), mean_edge=e, valid=ok2)
+            n2 = diffuse_normals(n2, f, scale=min(BIAS_SCALE_EDGES * e, sigma), mean_edge=e, valid=ok2)
         keep = np.flatnonzero(ok2 & np.isin(np.arange(len(v)), queries))
         log.info("bias correction: projecting the result onto its own MLS surface")
         again = project(out[keep], n2[keep], out[keep], sigma=sigma, iterations=iterations, **opts)
@@ -391,7 +441,7 @@ def smooth_arrays(vertices: ArrayLike, faces: ArrayLike, normals: ArrayLike | No
 
 def smooth(mesh: Any, *, sigma: float | None = None, iterations: int | None = None, normals: str = "auto",
            normal_scale: float | None = None, bias_correction: bool | None = None, method: str = "imls",
-           cutoff: float = 3.0, return_info: bool = False, **method_options):
+           cutoff: float = 3.0, tangential: int | None = None, return_info: bool = False, **method_options):
     """Smooth a triangle mesh by MLS projection of its vertices onto the surface of its
     original vertices and normals.
 
@@ -418,6 +468,12 @@ def smooth(mesh: Any, *, sigma: float | None = None, iterations: int | None = No
         Projection method, a key of :data:`METHODS` (default ``imls``).
     cutoff : float
         Kernel support in units of σ (default 3).
+    tangential : int, optional
+        Rounds of tangential relaxation after the projection: each vertex moves half
+        way to its neighbours' mean within its tangent plane and is projected onto the
+        MLS surface again. Projection removes only the normal part of the noise; the
+        tangential part left behind folds triangles. Default: 4 with ``refined``
+        normals (the automatic mode), else 0 (the exercise's plain projection).
     return_info : bool
         Also return the ``info`` dict of :class:`SmoothResult`.
 
@@ -429,6 +485,7 @@ def smooth(mesh: Any, *, sigma: float | None = None, iterations: int | None = No
     arr = as_arrays(mesh)
     res = smooth_arrays(arr.vertices, arr.faces, arr.normals, sigma=sigma, iterations=iterations,
                         normal_mode=normals, normal_scale=normal_scale, bias_correction=bias_correction,
+                        tangential=tangential,
                         method=method, cutoff=cutoff, **method_options)
     out = like(mesh, res.vertices, res.normals)
     return (out, res.info) if return_info else out

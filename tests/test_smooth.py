@@ -144,6 +144,30 @@ def test_noisy_sphere_mesh_denoised_by_default():
     np.testing.assert_array_equal(out[1], noisy.faces)
 
 
+def test_tangential_relaxation_unfolds_and_stays_on_the_surface():
+    # Projection removes the normal part of the noise only; without relaxation the
+    # tangential jitter leaves folded triangles. Measured on this sphere (resolution 40,
+    # noise 0.5% of the diagonal): mean face-normal error 17.1 deg without, 1.5 with;
+    # 522 faces flipped without, none with; radius RMS 0.00307 without, 0.00323 with.
+    from mlspipe.metrics import face_normals, normal_angle_errors
+
+    (noisy, clean) = noisy_primitive("sphere", resolution=40, noise=0.005, seed=2)
+    plain = smooth_arrays(noisy.vertices, noisy.faces, tangential=0)
+    relaxed = smooth_arrays(noisy.vertices, noisy.faces)
+    assert relaxed.info["tangential"] == 4 and plain.info["tangential"] == 0
+    err_plain = normal_angle_errors(plain.vertices, clean.vertices, clean.faces).mean()
+    err_relaxed = normal_angle_errors(relaxed.vertices, clean.vertices, clean.faces).mean()
+    assert err_relaxed < 3.0 and err_relaxed < 0.2 * err_plain
+    # no face turned inside out (outward normals of the unit sphere: n . centroid > 0)
+    centroids = relaxed.vertices[clean.faces].mean(axis=1)
+    assert np.all(np.einsum("ij,ij->i", face_normals(relaxed.vertices, clean.faces), centroids) > 0)
+    # and the radius is as good as without relaxation (the surface itself is not smoothed further)
+    rms = lambda v: np.sqrt(np.mean((np.linalg.norm(v, axis=1) - 1) ** 2))  # noqa: E731
+    assert rms(relaxed.vertices) <= 1.1 * rms(plain.vertices)
+    with pytest.raises(ValueError, match="tangential"):
+        smooth_arrays(noisy.vertices, noisy.faces, tangential=-1)
+
+
 def test_given_sigma_uses_exactly_the_file_normals(rng):
     plane = np.c_[rng.uniform(-1, 1, (400, 2)), np.zeros(400)]
     from scipy.spatial import Delaunay

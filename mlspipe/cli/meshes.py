@@ -54,7 +54,9 @@ def register(sub: argparse._SubParsersAction) -> None:
                                    "the ORIGINAL vertices and normals (f is never rebuilt), and write the result with "
                                    "the same faces. Without --sigma, sigma and K come from the mesh's mean edge "
                                    f"length (sigma = {SIGMA_EDGES:g} edges, K = {ITERATIONS}) and the normals are "
-                                   "re-estimated robustly ('refined', with bias correction), for noisy scans. With "
+                                   "re-estimated robustly ('refined', with bias correction), and 4 rounds of "
+                                   "tangential relaxation (each followed by a projection) even out the vertices and "
+                                   "unfold the triangles, for noisy scans. With "
                                    "--sigma the file's normals (renormalised) define f, or area-weighted face normals "
                                    "if it has none, unless --normals says otherwise. Vertices with no sample within "
                                    "reach stay put and are counted in the log.")
@@ -75,6 +77,9 @@ def register(sub: argparse._SubParsersAction) -> None:
                    help=f"length scale of the normal smoothing (default {NORMAL_SCALE_EDGES:g} mean edge lengths)")
     p.add_argument("--bias-correction", choices=["auto", "on", "off"], default="auto",
                    help="subtract the constant-fit MLS offset on curved parts; auto = on with refined normals")
+    p.add_argument("--tangential", type=int, default=None, metavar="N",
+                   help="rounds of tangential relaxation after the projection (default: 4 with refined normals, "
+                        "else 0, the exercise's plain projection)")
     p.add_argument("--method", choices=_method_names(), default="imls", help="MLS definition")
     p.add_argument("--cutoff", type=float, default=3.0, help="kernel support in units of sigma")
     p.add_argument("--info", default=None, help="also write the parameters used and counts as JSON here")
@@ -201,13 +206,13 @@ def run_smooth(args) -> int:
     with Timer("smoothing"):
         res = smooth_arrays(m.vertices, m.faces, m.normals, sigma=sigma, iterations=args.iterations,
                             normal_mode=mode, normal_scale=args.normal_scale, bias_correction=bias,
-                            method=args.method, cutoff=args.cutoff, progress=True)
+                            tangential=args.tangential, method=args.method, cutoff=args.cutoff, progress=True)
     info = res.info
-    log.info("sigma %.6g (%s), %d iterations, normals %s, bias correction %s; %d vertices undefined (stayed put), "
-             "%d searched again", info["sigma"],
+    log.info("sigma %.6g (%s), %d iterations, normals %s, bias correction %s, %d tangential rounds; "
+             "%d vertices undefined (stayed put), %d searched again", info["sigma"],
              f"{info['sigma'] / info['mean_edge']:.3g} mean edge lengths" if info["mean_edge"] else "given",
-             info["iterations"], info["normals"], "on" if info["bias_correction"] else "off", info["undefined"],
-             info["researched"])
+             info["iterations"], info["normals"], "on" if info["bias_correction"] else "off", info["tangential"],
+             info["undefined"], info["researched"])
     write_mesh(args.output, res.vertices, m.faces, res.normals)
     if args.info:
         info = {**info, "input": str(args.mesh), "output": str(args.output)}
