@@ -26,3 +26,4 @@ rule all:
         mesh_targets(),
         warp_targets(),
         rimls_curve_targets(),
+        rimls_mesh_targets(),

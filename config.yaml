@@ -23,6 +23,8 @@ meshes:
   datasets:
     bunny:  {source: "pymeshlab:bunny.obj", noise: 0.005, seed: 1}
     sphere: {source: "primitive:sphere", resolution: 40, noise: 0.005, seed: 2}
+    # sharp edges for the RIMLS stage: 16 x 16 squares per face, noise 0.1 edge lengths
+    box:    {source: "primitive:box", resolution: 32, noise: 0.0036, seed: 3, view: [1.0, 0.7, 1.3]}
   sigmas: [1.5, 2.5]      # in mean edge lengths
   iterations: [5]
   auto: true              # plus the fully automatic `mlspipe smooth MESH -o OUT`
@@ -54,7 +56,17 @@ warps:
   fill: auto
 
 rimls:
-  # Robust implicit MLS (issue 4): IMLS | RIMLS figures of these curves at the same sigma.
+  # Robust implicit MLS (issue 4): IMLS | RIMLS figures of these curves at the same sigma,
+  # and feature-preserving smoothing of these meshes (a row in their comparison tables).
+  meshes:
+    datasets: [box]
+    kernel: gaussian
+    sigma_n: 0.4
+    sigma_r: 0.5
+    max_refit: 3
+    max_iters: 15
+    passes: 1
+    normal_filter: true
   curves:
     datasets: [square_outliers, star_outliers]
     sigma: 0.06

@@ -23,6 +23,10 @@ meshes:
   datasets:
     ex_bunny: {source: "{shared_data}/meshes/exercise/bunny.off"}
     ex_cat:   {source: "{shared_data}/meshes/exercise/cat.off"}
+    # exercise 1.5: the noisy fandisk against its clean version (same vertex order);
+    # the IMLS sweep rounds its edges, the RIMLS stage below keeps them
+    fandisk:  {source: "{shared_data}/meshes/sharp/fandisk_noisy0.1.off",
+               clean: "{shared_data}/meshes/sharp/fandisk.off", view: [1.0, 0.8, 1.6]}
   sigmas: [1.0, 2.0]      # in mean edge lengths
   iterations: [3]
   auto: false
@@ -51,3 +55,9 @@ warps:
   interpolation: linear
   border: constant
   fill: white
+
+rimls:
+  # Exercise 1.5: feature-preserving smoothing of the noisy fandisk with the library's
+  # data-scaled defaults (sigma = 2 mean spacings, sigma_n 0.4, sigma_r 0.5, normal pre-filter)
+  meshes:
+    datasets: [fandisk]

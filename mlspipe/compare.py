@@ -27,22 +27,33 @@ MESHLAB_METHODS = ("rimls", "apss", "taubin", "laplacian", "two_step")
 
 #: Columns of the table, in order.
 COLUMNS = ("method", "seconds", "vertex_rms", "vertex_max", "out_to_ref_rms", "ref_to_out_rms", "surface_rms",
-           "hausdorff", "normal_mean_deg", "normal_p95_deg")
+           "hausdorff", "normal_mean_deg", "normal_p95_deg", "sharp_normal_mean_deg", "sharp_faces")
+
+#: Faces touching an edge of the reference whose dihedral angle exceeds this many degrees
+#: are the "sharp" faces of the table (``sharp_normal_mean_deg``).
+SHARP_ANGLE = 30.0
 
 
 def mesh_metrics(vertices: FloatArray, reference: FloatArray, faces: np.ndarray) -> dict:
     """Errors of ``vertices`` against ``reference`` (same faces and vertex order), relative to the
     reference's bbox diagonal: per-vertex distance (RMS, max), surface distance each way (RMS),
-    both ways (RMS, Hausdorff), and face-normal angle error (mean, 95th percentile, degrees)."""
-    from .metrics import bbox_diagonal, normal_angle_errors, summarize, surface_distance, vertex_errors
+    both ways (RMS, Hausdorff), and face-normal angle error (mean, 95th percentile, degrees), over
+    all faces and over the faces touching a sharp edge of the reference (dihedral angle >
+    :data:`SHARP_ANGLE`; None where it has none)."""
+    from .metrics import (bbox_diagonal, normal_angle_errors, sharp_edge_faces, summarize, surface_distance,
+                          vertex_errors)
 
     diag = bbox_diagonal(reference)
     ve = summarize(vertex_errors(vertices, reference))
     sd = surface_distance(vertices, faces, reference, faces)
-    ang = summarize(normal_angle_errors(vertices, reference, faces))
+    errors = normal_angle_errors(vertices, reference, faces)
+    ang = summarize(errors)
+    sharp = sharp_edge_faces(reference, faces, angle=SHARP_ANGLE)
     return dict(vertex_rms=ve.rms / diag, vertex_max=ve.max / diag, out_to_ref_rms=sd.a_to_b.rms / diag,
                 ref_to_out_rms=sd.b_to_a.rms / diag, surface_rms=sd.rms / diag, hausdorff=sd.hausdorff / diag,
-                normal_mean_deg=ang.mean, normal_p95_deg=ang.p95)
+                normal_mean_deg=ang.mean, normal_p95_deg=ang.p95,
+                sharp_normal_mean_deg=float(errors[sharp].mean()) if sharp.any() else None,
+                sharp_faces=int(sharp.sum()))
 
 
 def run_meshlab(name: str, vertices: FloatArray, faces: np.ndarray, *, filter_scale: float = 4.0) -> FloatArray:

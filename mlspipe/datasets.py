@@ -12,7 +12,7 @@ import numpy as np
 from ._typing import FloatArray
 
 __all__ = ["ellipse", "sine", "polygon", "square", "star", "make_curve", "CURVES", "shared_data_dir",
-           "pymeshlab_sample_mesh", "noisy_cube"]
+           "pymeshlab_sample_mesh", "cube_mesh", "noisy_cube"]
 
 
 def _finish(points: np.ndarray, normals: np.ndarray, *, noise: float, normal_noise: float,
@@ -134,33 +134,19 @@ def make_curve(shape: str, **kw) -> tuple[FloatArray, FloatArray]:
 
 # --- generated meshes ----------------------------------------------------------------------
 
-def noisy_cube(subdivisions: int = 16, *, noise: float = 0.1, seed: int = 0):
-    """A closed cube [-1, 1]^3 meshed as a regular grid per face, with seeded noise.
-
-    Parameters
-    ----------
-    subdivisions : int
-        Grid cells along each edge (edge length ``2 / subdivisions``).
-    noise : float
-        Standard deviation of the displacement of each vertex along its clean
-        vertex normal, in units of the edge length (default 0.1).
-    seed : int
-        Seed of ``numpy.random.default_rng``.
+def cube_mesh(subdivisions: int = 16):
+    """The closed cube [-1, 1]^3 meshed as a regular grid of ``subdivisions`` x
+    ``subdivisions`` squares (two triangles each) per face: 12 sharp edges, 8 corners.
 
     Returns
     -------
-    clean : (n, 3) float64 ndarray
-        Vertices on the cube; the 12 edges and 8 corners are sharp (90°).
-    noisy : (n, 3) float64 ndarray
-        The same vertices displaced (same order).
+    vertices : (n, 3) float64 ndarray
     faces : (m, 3) int64 ndarray
-        Outward-oriented triangles, shared by both.
+        Outward-oriented triangles.
     """
     k = int(subdivisions)
     if k < 1:
         raise ValueError(f"subdivisions must be >= 1, got {subdivisions!r}")
-    if not noise >= 0:
-        raise ValueError(f"noise must be >= 0, got {noise!r}")
     t = np.linspace(-1.0, 1.0, k + 1)
     verts, faces, index = [], [], {}
 
@@ -187,13 +173,38 @@ def noisy_cube(subdivisions: int = 16, *, noise: float = 0.1, seed: int = 0):
                     a, b, c, d = grid[i, j], grid[i + 1, j], grid[i + 1, j + 1], grid[i, j + 1]
                     tris = [(a, b, c), (a, c, d)]
                     faces += [(x, z, y) for x, y, z in tris] if flip else tris
-    clean = np.asarray(verts)
-    faces = np.asarray(faces, np.int64)
-    fn = np.cross(clean[faces[:, 1]] - clean[faces[:, 0]], clean[faces[:, 2]] - clean[faces[:, 0]])
-    vn = np.zeros_like(clean)
-    for j in range(3):
-        np.add.at(vn, faces[:, j], fn)
-    vn /= np.linalg.norm(vn, axis=1, keepdims=True)
+    return np.asarray(verts, np.float64), np.asarray(faces, np.int64)
+
+
+def noisy_cube(subdivisions: int = 16, *, noise: float = 0.1, seed: int = 0):
+    """A closed cube [-1, 1]^3 meshed as a regular grid per face, with seeded noise.
+
+    Parameters
+    ----------
+    subdivisions : int
+        Grid cells along each edge (edge length ``2 / subdivisions``).
+    noise : float
+        Standard deviation of the displacement of each vertex along its clean
+        vertex normal, in units of the edge length (default 0.1).
+    seed : int
+        Seed of ``numpy.random.default_rng``.
+
+    Returns
+    -------
+    clean : (n, 3) float64 ndarray
+        Vertices on the cube; the 12 edges and 8 corners are sharp (90°).
+    noisy : (n, 3) float64 ndarray
+        The same vertices displaced (same order).
+    faces : (m, 3) int64 ndarray
+        Outward-oriented triangles, shared by both.
+    """
+    if not noise >= 0:
+        raise ValueError(f"noise must be >= 0, got {noise!r}")
+    from .meshes import vertex_normals
+
+    clean, faces = cube_mesh(subdivisions)
+    k = int(subdivisions)
+    vn, _ = vertex_normals(clean, faces)
     rng = np.random.default_rng(seed)
     noisy = clean + (noise * (2.0 / k) * rng.standard_normal(len(clean)))[:, None] * vn
     return clean, noisy, faces

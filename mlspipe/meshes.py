@@ -37,7 +37,7 @@ from ._typing import ArrayLike, FloatArray
 from .io import TriMesh
 
 __all__ = ["MeshArrays", "SmoothResult", "as_arrays", "like", "mean_edge_length", "mesh_scale", "vertex_normals",
-           "diffuse_normals", "auto_parameters", "smooth", "smooth_arrays", "project_imls", "METHODS",
+           "diffuse_normals", "auto_parameters", "smooth", "smooth_arrays", "project_imls", "project_rimls", "METHODS",
            "NORMAL_MODES", "add_noise", "make_primitive", "PRIMITIVES", "noisy_primitive"]
 
 log = logging.getLogger(__name__)
@@ -258,10 +258,33 @@ def project_imls(points: FloatArray, normals: FloatArray, queries: FloatArray, *
         queries, iterations=iterations, progress=progress)
 
 
+def project_rimls(points: FloatArray, normals: FloatArray, queries: FloatArray, *, sigma: float | None = None,
+                  iterations: int = 1, cutoff: float = 3.0, progress: bool = False, max_iters: int | None = None,
+                  normal_filter: bool | dict = True, **options):
+    """Project ``queries`` onto the RIMLS surface of ``points``/``normals``
+    (:func:`mlspipe.mls.rimls_smoothing_surface`): ``iterations`` passes of at most
+    ``max_iters`` steps each. ``sigma`` None is RIMLS's data-scaled default (2 mean
+    spacings). Returns the last pass's :class:`~mlspipe.mls.Projection`."""
+    from .mls import rimls_smoothing_surface
+
+    surf = rimls_smoothing_surface(points, normals, normal_filter=normal_filter, sigma=sigma, cutoff=cutoff,
+                                   **options)
+    cur = queries
+    last = None
+    for k in range(max(1, int(iterations))):
+        last = surf.project(cur, max_iters=max_iters)
+        cur = last.positions
+        if progress:
+            log.info("RIMLS pass %d: %d of %d converged", k + 1, int(last.converged.sum()), len(cur))
+    return last
+
+
 #: Projection methods by name: ``fn(points, normals, queries, *, sigma, iterations, **options)``
 #: returning an object with ``positions`` and ``defined`` (as :class:`mlspipe.mls.Projection`
-#: and :class:`mlspipe.mls.IMLSProjection`; ``researched`` is optional).
-METHODS: dict[str, Callable[..., Any]] = {"imls": project_imls}
+#: and :class:`mlspipe.mls.IMLSProjection`; ``researched`` is optional). For ``imls``
+#: ``iterations`` are projection steps; for ``rimls`` they are passes over the vertices
+#: (each of at most ``max_iters`` steps, MeshLab's MaxProjectionIters).
+METHODS: dict[str, Callable[..., Any]] = {"imls": project_imls, "rimls": project_rimls}
 
 
 class AutoParameters(NamedTuple):
@@ -329,6 +352,67 @@ def _relax_tangentially(vertices, faces, movable, *, rounds, weight, reproject):
     return out
 
 
+def _smooth_rimls(v, f, normals, *, sigma, iterations, normal_mode, cutoff, progress, tangential,
+                  bias_correction, **options) -> SmoothResult:
+    """The RIMLS recipe of :func:`smooth_arrays`: the mesh's own normals (the file's, else
+    area-weighted), RIMLS's bilateral normal pre-filter, one pass of projections. No
+    normal diffusion or bias correction (both would round the features RIMLS keeps) and
+    no tangential relaxation unless asked (it slides vertices across creases)."""
+    if bias_correction:
+        raise ValueError("bias_correction is an IMLS option; RIMLS keeps sharp features without it")
+    if normal_mode not in ("auto", "file", "faces"):
+        raise ValueError(f"method 'rimls' takes normals 'auto', 'file' or 'faces', got {normal_mode!r}")
+    mode = ("file" if normals is not None else "faces") if normal_mode == "auto" else normal_mode
+    if mode == "file":
+        if normals is None:
+            raise ValueError("normals 'file' asked for, but the mesh has no vertex normals")
+        nrm = np.array(normals, np.float64)
+        length = np.linalg.norm(nrm, axis=1)
+        valid = np.isfinite(length) & (length > 0)
+    else:
+        if not f.size:
+            raise ValueError("normals 'faces' need faces; this mesh has none (give normals)")
+        nrm, valid = vertex_normals(v, f)
+    samples = np.flatnonzero(valid)
+    if samples.size == 0:
+        raise ValueError("no vertex has a usable normal (all faces degenerate?)")
+    iterations = 1 if iterations is None else int(iterations)
+    if iterations < 1:
+        raise ValueError(f"iterations (passes) must be >= 1 for rimls, got {iterations}")
+    tangential = 0 if tangential is None else tangential
+    if int(tangential) != tangential or tangential < 0:
+        raise ValueError(f"tangential must be an integer >= 0, got {tangential!r}")
+    from .mls import rimls_smoothing_surface
+
+    surf = rimls_smoothing_surface(v[samples], nrm[samples], sigma=sigma, cutoff=cutoff, **options)
+    max_iters = options.get("max_iters")
+    log.info("RIMLS: %d samples, %s kernel, sigma %.4g, %d pass(es)", samples.size, surf.kernel,
+             surf.sigma if surf.sigma is not None else float("nan"), iterations)
+    out = v.copy()
+    cur = v[samples]
+    last = None
+    for k in range(iterations):
+        last = surf.project(cur, max_iters=max_iters)
+        cur = last.positions
+        if progress:
+            log.info("RIMLS pass %d: %d of %d converged", k + 1, int(last.converged.sum()), len(cur))
+    out[samples] = cur
+    if tangential and f.size:
+        out = _relax_tangentially(out, f, samples, rounds=int(tangential), weight=TANGENTIAL_WEIGHT,
+                                  reproject=lambda q: surf.project(q, max_iters=max_iters))
+    info = dict(method="rimls", sigma=None if surf.sigma is None else float(surf.sigma), iterations=iterations,
+                normals=mode, mean_edge=mean_edge_length(v, f) if f.size else None, bias_correction=False,
+                without_normal=int(len(v) - samples.size), undefined=int(np.count_nonzero(~last.defined)),
+                researched=0, tangential=int(tangential), kernel=surf.kernel,
+                converged=int(last.converged.sum()))
+    if info["undefined"]:
+        log.info("%d vertices had no sample within reach and stayed where they were", info["undefined"])
+    out_n, ok = vertex_normals(out, f) if f.size else (nrm / np.where(valid, length, 1.0)[:, None], valid)
+    if not ok.all():
+        out_n[~ok] = (0.0, 0.0, 1.0)
+    return SmoothResult(out, out_n, info)
+
+
 def smooth_arrays(vertices: ArrayLike, faces: ArrayLike, normals: ArrayLike | None = None, *,
                   sigma: float | None = None, iterations: int | None = None, normal_mode: str = "auto",
                   normal_scale: float | None = None, bias_correction: bool | None = None,
@@ -345,6 +429,10 @@ def smooth_arrays(vertices: ArrayLike, faces: ArrayLike, normals: ArrayLike | No
         raise ValueError(f"normal_mode must be one of {', '.join(NORMAL_MODES)}, got {normal_mode!r}")
     project = METHODS[method]
     has_file = normals is not None
+    if method == "rimls":
+        return _smooth_rimls(v, f, normals, sigma=sigma, iterations=iterations, normal_mode=normal_mode,
+                             cutoff=cutoff, progress=progress, tangential=tangential,
+                             bias_correction=bias_correction, **method_options)
     e = mesh_scale(v, f) if f.size else None
     if sigma is None:
         if e is None:
@@ -527,11 +615,14 @@ def _torus(resolution: int):
 
 
 def _box(resolution: int):
+    """The cube [-1, 1]^3, a regular grid of resolution/2 squares along each edge
+    (:func:`mlspipe.datasets.cube_mesh`): 12 sharp edges for the RIMLS checks."""
     import open3d as o3d
 
-    m = o3d.geometry.TriangleMesh.create_box(2.0, 2.0, 2.0).translate((-1.0, -1.0, -1.0))
-    steps = max(1, int(round(math.log2(max(resolution, 2) / 2))))
-    return m.subdivide_midpoint(number_of_iterations=steps)
+    from .datasets import cube_mesh
+
+    v, f = cube_mesh(max(1, resolution // 2))
+    return o3d.geometry.TriangleMesh(o3d.utility.Vector3dVector(v), o3d.utility.Vector3iVector(f.astype(np.int32)))
 
 
 #: Generated shapes (Open3D): ``name -> fn(resolution) -> TriangleMesh``.

@@ -17,7 +17,7 @@ from ._validate import as_points, positive, unit_normals
 from .kernels import imls as _imls
 
 __all__ = ["IMLSSurface", "MLSResult", "IMLSProjection", "RIMLSSurface", "Projection", "filter_normals",
-           "rimls_smooth", "MESHLAB_RIMLS"]
+           "rimls_smooth", "rimls_smoothing_surface", "MESHLAB_RIMLS"]
 
 log = logging.getLogger(__name__)
 
@@ -667,8 +667,23 @@ def rimls_smooth(vertices: ArrayLike, normals: ArrayLike, *, iterations: int = 1
     (True, True)
     """
     v = as_points(vertices, "vertices")
-    n = unit_normals(normals, "normals", shape=v.shape)
     iterations = _int_at_least(iterations, 1, "iterations")
+    surf = rimls_smoothing_surface(v, normals, normal_filter=normal_filter, **options)
+    cur = v
+    last = None
+    for _ in range(iterations):
+        last = surf.project(cur, max_iters=max_iters)
+        cur = last.positions
+    return cur, last
+
+
+def rimls_smoothing_surface(vertices: ArrayLike, normals: ArrayLike, *, normal_filter: bool | dict = True,
+                            **options) -> "RIMLSSurface":
+    """The RIMLS surface :func:`rimls_smooth` projects onto: the input vertices with their
+    normals, pre-filtered by :func:`filter_normals` unless ``normal_filter`` is False
+    (parameters as in :func:`rimls_smooth`)."""
+    v = as_points(vertices, "vertices")
+    n = unit_normals(normals, "normals", shape=v.shape)
     spacing = None
     if normal_filter:
         from .kernels import rimls as _rimls
@@ -683,13 +698,7 @@ def rimls_smooth(vertices: ArrayLike, normals: ArrayLike, *, iterations: int = 1
             and options.get("radius_neighbors", 16) == 16):
         options = dict(options)
         options["sigma"] = positive(options.pop("sigma_spacing", 2.0), "sigma_spacing") * spacing
-    surf = RIMLSSurface(v, n, **options)
-    cur = v
-    last = None
-    for _ in range(iterations):
-        last = surf.project(cur, max_iters=max_iters)
-        cur = last.positions
-    return cur, last
+    return RIMLSSurface(v, n, **options)
 
 
 #: Options of :class:`RIMLSSurface` that reproduce MeshLab's RIMLS filter with its defaults

@@ -188,6 +188,10 @@ def _render_frame(meshes, colors, size: int, view, subdivide: int) -> list[np.nd
             m = m.subdivide_midpoint(number_of_iterations=subdivide)  # same surface, colours interpolated
         m.compute_vertex_normals()
         r.scene.add_geometry(f"mesh{j}", m, mat)
+    # The panels stand side by side in one scene: without this each mesh would cast its
+    # shadow on its neighbour. The sun shines from above the camera, over its shoulder.
+    sun = -(back + 0.6 * up + 0.3 * right)
+    r.scene.set_lighting(rendering.Open3DScene.LightingProfile.NO_SHADOWS, (sun / np.linalg.norm(sun)).astype(np.float32))
     eye = centre + 4 * radius * back
     r.setup_camera(30.0, centre.astype(np.float32), eye.astype(np.float32), up.astype(np.float32))
     cam = rendering.Camera
@@ -329,7 +333,10 @@ def plot_compare(path: PathType, rows: Sequence[dict], *, title: str | None = No
     labels = [r["method"] for r in rows]
     metrics = [("out_to_ref_rms", "output → reference RMS"), ("hausdorff", "Hausdorff (both ways)"),
                ("normal_mean_deg", "mean normal error (°)")]
-    fig, axes = plt.subplots(1, 3, figsize=(13, 0.42 * len(rows) + 1.8), constrained_layout=True, sharey=True)
+    if any(r.get("sharp_normal_mean_deg") is not None for r in rows):
+        metrics.append(("sharp_normal_mean_deg", "normal error at sharp edges (°)"))
+    fig, axes = plt.subplots(1, len(metrics), figsize=(4.4 * len(metrics), 0.42 * len(rows) + 1.8),
+                             constrained_layout=True, sharey=True)
     y = np.arange(len(rows))
     for ax, (key, name) in zip(axes, metrics):
         vals = np.array([np.nan if r.get(key) is None else r[key] for r in rows], float)
@@ -340,7 +347,7 @@ def plot_compare(path: PathType, rows: Sequence[dict], *, title: str | None = No
             if np.isfinite(v):
                 ax.text(v, yi, f" {v:.3g}", va="center", fontsize=7)
         ax.set_title(name, fontsize=10)
-        if key != "normal_mean_deg":
+        if not key.endswith("_deg"):
             ax.set_xscale("log")
         ax.grid(axis="x", alpha=0.3)
     axes[0].set_yticks(y, labels, fontsize=8)

@@ -93,6 +93,18 @@ def test_mat_missing_and_mismatched_variables(tmp_path):
         read_points(tmp_path / "k.mat")
 
 
+def test_outputs_get_the_usual_permissions(tmp_path):
+    import os
+    import stat
+
+    umask = os.umask(0o022)
+    try:
+        write_points(tmp_path / "p.csv", np.zeros((1, 2)), np.array([[0.0, 1.0]]))
+    finally:
+        os.umask(umask)
+    assert stat.S_IMODE((tmp_path / "p.csv").stat().st_mode) == 0o644
+
+
 def test_missing_file(tmp_path):
     with pytest.raises(InputError, match="no such file"):
         read_points(tmp_path / "nope.csv")

@@ -70,3 +70,28 @@ def test_fandisk_defaults_within_4_degrees_on_sharp_faces(shared_data):
     assert e[sharp].mean() <= 4.0
     assert e.mean() <= 2.5
     assert vertex_errors(out, clean.vertices).mean() < 0.5 * vertex_errors(noisy.vertices, clean.vertices).mean()
+
+
+def test_smooth_cli_rimls_is_the_library_and_keeps_the_cube_sharp(tmp_path):
+    # `mlspipe smooth --method rimls` = rimls_smooth on the mesh's own (face) normals,
+    # and in the comparison table its sharp-edge normal error beats IMLS's
+    from conftest import run_cli
+    from mlspipe.compare import mesh_metrics
+    from mlspipe.io import read_mesh, write_mesh
+    from mlspipe.meshes import vertex_normals as mesh_vertex_normals
+
+    clean, noisy, faces = noisy_cube(12, noise=0.1, seed=5)
+    write_mesh(tmp_path / "cube.off", noisy, faces)
+    run_cli("smooth", tmp_path / "cube.off", "--method", "rimls", "-o", tmp_path / "r.off")
+    run_cli("smooth", tmp_path / "cube.off", "--sigma-edges", "2", "--iterations", "5", "-o", tmp_path / "i.off")
+    ours = read_mesh(tmp_path / "r.off").vertices
+    n, _ = mesh_vertex_normals(noisy, faces)
+    want, _ = rimls_smooth(noisy, n)
+    np.testing.assert_allclose(ours, want, rtol=0, atol=1e-12)
+    r = mesh_metrics(ours, clean, faces)
+    i = mesh_metrics(read_mesh(tmp_path / "i.off").vertices, clean, faces)
+    assert r["sharp_faces"] > 0 and r["sharp_normal_mean_deg"] < 0.5 * i["sharp_normal_mean_deg"]
+    proc = run_cli("smooth", tmp_path / "cube.off", "--method", "rimls", "--normals", "smoothed",
+                   "-o", tmp_path / "x.off", check=False)
+    assert proc.returncode == 1 and "--method rimls takes --normals auto, file or faces" in proc.stderr
+    assert not (tmp_path / "x.off").exists()

@@ -99,7 +99,8 @@ TINY_MESH = {"curves": {"datasets": {"sq": {"generate": {"shape": "square", "n":
                                               "seed": 3}},
                         "sigmas": [2.0], "iterations": [2], "auto": True, "format": "off",
                         "render": {"enabled": False},
-                        "compare": {"filters": ["laplacian"]}}}
+                        "compare": {"filters": ["laplacian"]}},
+             "rimls": {"meshes": {"datasets": ["ball"]}}}
 
 
 def test_default_config_plans_the_mesh_stage(tmp_path):
@@ -131,5 +132,26 @@ def test_tiny_mesh_run(tmp_path):
 
     rows = list(csv.DictReader(open(res / "tables" / "compare.csv")))
     assert [r["method"] for r in rows][:2] == ["input (noisy)", "meshlab laplacian"]
-    assert len(rows) == 4 and (res / "figures" / "compare.png").exists()
+    # IMLS sweep point, IMLS auto, and the RIMLS stage's row
+    assert len(rows) == 5 and rows[-1]["method"].startswith("rimls") and (res / "figures" / "compare.png").exists()
+    assert (res / "rimls" / "smooth.off").exists() and (res / "rimls" / "smooth.json").exists()
     assert (tmp_path / "results" / "logs" / "smooth_mesh" / "ball_sigma~2_iters~2.log").exists()
+
+
+def test_rimls_mesh_stage_is_planned_for_the_box(tmp_path):
+    proc = snakemake("-n", "--cores", "1", "--configfile", REPO / "config.yaml", "--directory", tmp_path)
+    out = proc.stdout + proc.stderr
+    assert "results/meshes/box/rimls/smooth.ply" in out and "results/meshes/box/figures/rimls.png" in out
+
+
+def test_rimls_meshes_must_name_known_meshes(tmp_path):
+    cfg = write_config(tmp_path / "c.yaml", {"rimls": {"meshes": {"datasets": ["nope"]}}})
+    proc = snakemake("-n", "--configfile", cfg, "--directory", tmp_path, check=False)
+    assert proc.returncode != 0 and "'nope' is not in meshes.datasets" in proc.stdout + proc.stderr
+
+
+def test_exercise_config_runs_rimls_on_fandisk_against_its_clean_file(shared_data):
+    proc = snakemake("-n", "--cores", "1", "--configfile", REPO / "config" / "exercise.yaml",
+                     "--config", f"shared_data={shared_data}")
+    out = proc.stdout + proc.stderr
+    assert "results/meshes/fandisk/source.off" in out and "results/meshes/fandisk/rimls/smooth.off" in out

@@ -12,6 +12,7 @@ import logging
 from pathlib import Path
 
 from . import Timer
+from .rimls_options import add_rimls_options, rimls_kwargs
 
 log = logging.getLogger("mlspipe")
 
@@ -80,9 +81,15 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--tangential", type=int, default=None, metavar="N",
                    help="rounds of tangential relaxation after the projection (default: 4 with refined normals, "
                         "else 0, the exercise's plain projection)")
-    p.add_argument("--method", choices=_method_names(), default="imls", help="MLS definition")
+    p.add_argument("--method", choices=_method_names(), default="imls",
+                   help="MLS definition: imls (the exercise's constant fit) or rimls (robust, keeps sharp "
+                        "features: the mesh's own normals, bilateral-filtered, one pass; --iterations are then "
+                        "passes over the mesh and --max-iters the steps per vertex within a pass)")
     p.add_argument("--cutoff", type=float, default=3.0, help="kernel support in units of sigma")
     p.add_argument("--info", default=None, help="also write the parameters used and counts as JSON here")
+    g = add_rimls_options(p)
+    g.add_argument("--normal-filter", choices=["on", "off"], default="on",
+                   help="bilateral pre-filter of the normals before RIMLS (off = MeshLab's filter)")
     p.set_defaults(func=run_smooth)
 
     p = sub.add_parser("compare", formatter_class=_FMT,
@@ -194,19 +201,29 @@ def run_smooth(args) -> int:
     mode = "refined" if args.normals == "estimate" else args.normals
     if mode == "file" and m.normals is None:
         raise InputError(args.mesh, "has no vertex normals, but --normals file was asked for")
-    if sigma is None and not len(m.faces):
+    if sigma is None and not len(m.faces) and args.method == "imls":
         raise InputError(args.mesh, "has no faces: give --sigma (and normals in the file)")
     if mode in ("faces", "smoothed", "refined") and not len(m.faces):
         raise InputError(args.mesh, f"has no faces, needed for --normals {mode}")
     if m.normals is None and not len(m.faces):
         raise InputError(args.mesh, "has neither faces nor normals: nothing defines the MLS surface")
     bias = {"auto": None, "on": True, "off": False}[args.bias_correction]
+    method_options = {}
+    if args.method == "rimls":
+        if mode not in ("auto", "file", "faces"):
+            raise ValueError(f"--method rimls takes --normals auto, file or faces, not {args.normals}")
+        if bias:
+            raise ValueError("--bias-correction on is an IMLS option; RIMLS keeps sharp features without it")
+        method_options = rimls_kwargs(args, sigma=None)
+        method_options.pop("sigma")
+        method_options["normal_filter"] = args.normal_filter == "on"
     log.info("%s: %d vertices, %d faces%s", args.mesh, len(m.vertices), len(m.faces),
              ", normals in the file (renormalised)" if m.normals is not None else "")
     with Timer("smoothing"):
         res = smooth_arrays(m.vertices, m.faces, m.normals, sigma=sigma, iterations=args.iterations,
                             normal_mode=mode, normal_scale=args.normal_scale, bias_correction=bias,
-                            tangential=args.tangential, method=args.method, cutoff=args.cutoff, progress=True)
+                            tangential=args.tangential, method=args.method, cutoff=args.cutoff, progress=True,
+                            **method_options)
     info = res.info
     log.info("sigma %.6g (%s), %d iterations, normals %s, bias correction %s, %d tangential rounds; "
              "%d vertices undefined (stayed put), %d searched again", info["sigma"],

@@ -32,24 +32,32 @@ def _float_or_inf(text: str) -> float:
 def add_rimls_options(parser: argparse.ArgumentParser) -> argparse._ArgumentGroup:
     """Add the RIMLS options (used with ``--method rimls``) as an argument group."""
     d = RIMLS_DEFAULTS
+    auto = issubclass(parser.formatter_class, argparse.ArgumentDefaultsHelpFormatter)
+
+    def default(text: str) -> str:
+        """The help's own '(default X)', unless the parser's formatter adds one."""
+        return "" if auto else f" ({text})"
+
     g = parser.add_argument_group("RIMLS options (with --method rimls)")
     g.add_argument("--kernel", choices=["gaussian", "meshlab"], default=d["kernel"],
-                   help="spatial weight: 'gaussian' exp(-r^2/sigma^2) with one global sigma (default "
-                        f"{d['kernel']}), or MeshLab's compact (1 - r^2/R_i^2)^4 with R_i = filter_scale x "
-                        "d16/2 per sample")
+                   help="spatial weight: 'gaussian' exp(-r^2/sigma^2) with one global sigma, or MeshLab's "
+                        "compact (1 - r^2/R_i^2)^4 with R_i = filter_scale x d16/2 per sample"
+                        + default(f"default {d['kernel']}"))
     g.add_argument("--filter-scale", type=float, default=d["filter_scale"],
-                   help=f"MeshLab kernel support in units of the sample radius d16/2 (default {d['filter_scale']:g})")
+                   help="MeshLab kernel support in units of the sample radius d16/2"
+                        + default(f"default {d['filter_scale']:g}"))
     g.add_argument("--sigma-n", type=_float_or_inf, default=d["sigma_n"],
                    help="width of the normal weight exp(-|n_i - grad f|^2/sigma_n^2); 0.5 sharp .. 2 smooth, "
-                        f"inf disables it (default {d['sigma_n']:g})")
+                        "inf disables it" + default(f"default {d['sigma_n']:g}"))
     g.add_argument("--sigma-r", type=_float_or_inf, default=d["sigma_r"],
                    help="width of the residual weight, relative to the kernel scale (sigma, or R_i); "
-                        f"0 or inf disables it, as MeshLab does (default {d['sigma_r']:g})")
+                        "0 or inf disables it, as MeshLab does" + default(f"default {d['sigma_r']:g}"))
     g.add_argument("--max-refit", type=int, default=d["max_refit"],
-                   help=f"robust fits per evaluation at most, the first plain fit included (default {d['max_refit']})")
+                   help="robust fits per evaluation at most, the first plain fit included"
+                        + default(f"default {d['max_refit']}"))
     g.add_argument("--max-iters", type=int, default=d["max_iters"],
-                   help="projection steps per point at most, MeshLab's MaxProjectionIters "
-                        f"(default {d['max_iters']})")
+                   help="projection steps per point at most, MeshLab's MaxProjectionIters"
+                        + default(f"default {d['max_iters']}"))
     return g
 
 

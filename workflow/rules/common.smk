@@ -116,20 +116,48 @@ def mesh_ext():
     return config["meshes"]["format"]
 
 
-def mesh_source(wildcards):
-    """get-mesh's SOURCE argument: pymeshlab:NAME, primitive:NAME or a path."""
-    src = mesh_datasets()[wildcards.mesh]["source"]
+def _mesh_argument(src):
     return data_path(src) if not src.startswith(("pymeshlab:", "primitive:")) else src
 
 
-def mesh_source_input(wildcards):
-    """The source as a Snakemake input (files only; samples and primitives have none)."""
-    src = mesh_source(wildcards)
+def mesh_source(wildcards):
+    """get-mesh's SOURCE argument for the clean mesh: the dataset's 'clean' file if it has
+    one, else its source (pymeshlab:NAME, primitive:NAME or a path)."""
+    spec = mesh_datasets()[wildcards.mesh]
+    return _mesh_argument(spec.get("clean", spec["source"]))
+
+
+def mesh_noisy_source(wildcards):
+    """get-mesh's SOURCE argument for a dataset whose source is itself the noisy mesh."""
+    return _mesh_argument(mesh_datasets()[wildcards.mesh]["source"])
+
+
+def _as_input(src):
+    """A source as a Snakemake input (files only; samples and primitives have none)."""
     return [] if src.startswith(("pymeshlab:", "primitive:")) else [src]
+
+
+def mesh_source_input(wildcards):
+    return _as_input(mesh_source(wildcards))
+
+
+def mesh_noisy_source_input(wildcards):
+    return _as_input(mesh_noisy_source(wildcards))
+
+
+def mesh_noise_input(wildcards):
+    """What noise is added to: the clean mesh, or the given noisy source (with 'clean')."""
+    name = "source" if "clean" in mesh_datasets()[wildcards.mesh] else "clean"
+    return f"{RESULTS}/meshes/{wildcards.mesh}/{name}.{mesh_ext()}"
 
 
 def mesh_noise(wildcards):
     return mesh_datasets()[wildcards.mesh].get("noise", 0.0)
+
+
+def mesh_has_truth(wildcards):
+    """True if the clean mesh is a ground truth (noise was added, or a clean file given)."""
+    return float(mesh_noise(wildcards)) > 0 or "clean" in mesh_datasets()[wildcards.mesh]
 
 
 def mesh_runs(mesh):
@@ -154,10 +182,14 @@ def smooth_args(wildcards):
 
 
 def mesh_results(wildcards):
-    return [
+    """Our results in the comparison table: the IMLS sweep, then RIMLS if the mesh has it."""
+    out = [
         f"{RESULTS}/meshes/{wildcards.mesh}/smooth/sigma~{s}_iters~{k}.{mesh_ext()}"
         for s, k in mesh_runs(wildcards.mesh)
     ]
+    if wildcards.mesh in rimls_mesh_datasets():
+        out.append(f"{RESULTS}/meshes/{wildcards.mesh}/rimls/smooth.{mesh_ext()}")
+    return out
 
 
 def compare_args(wildcards, input):
@@ -165,8 +197,10 @@ def compare_args(wildcards, input):
         f"imls sigma {s}{'' if s == 'auto' else ' edges'}, {k} iterations"
         for s, k in mesh_runs(wildcards.mesh)
     ]
+    if wildcards.mesh in rimls_mesh_datasets():
+        labels.append(rimls_mesh_label())
     parts = [f"--result '{lab}={path}'" for lab, path in zip(labels, input.results)]
-    if float(mesh_noise(wildcards)) > 0:
+    if mesh_has_truth(wildcards):
         parts.append(f"--clean {input.clean}")
     return " ".join(parts)
 
@@ -300,3 +334,48 @@ def rimls_curve_targets():
         f"{RESULTS}/curves/{name}/figures/imls_vs_rimls.png"
         for name in rimls_curve_datasets()
     ]
+
+
+# --- RIMLS (meshes) -----------------------------------------------------------------
+
+
+def rimls_mesh_datasets():
+    names = config["rimls"]["meshes"]["datasets"]
+    known = mesh_datasets()
+    for name in names:
+        if name not in known:
+            raise ValueError(
+                f"config rimls.meshes.datasets: {name!r} is not in meshes.datasets "
+                f"({', '.join(known) or 'none'})"
+            )
+    return names
+
+
+def rimls_mesh_args(wildcards=None):
+    """The `mlspipe smooth --method rimls` options from config['rimls']['meshes']."""
+    c = config["rimls"]["meshes"]
+    return (
+        f"--kernel {c['kernel']} --filter-scale {c['filter_scale']} --sigma-n {c['sigma_n']}"
+        f" --sigma-r {c['sigma_r']} --max-refit {c['max_refit']} --max-iters {c['max_iters']}"
+        f" --iterations {c['passes']} --normal-filter {'on' if c['normal_filter'] else 'off'}"
+    )
+
+
+def rimls_mesh_label():
+    c = config["rimls"]["meshes"]
+    return f"rimls {c['kernel']} sigma_n {c['sigma_n']:g}"  # no comma: render --titles splits on it
+
+
+def rimls_mesh_targets():
+    targets = []
+    for name in rimls_mesh_datasets():
+        targets.append(f"{RESULTS}/meshes/{name}/rimls/smooth.{mesh_ext()}")
+        if config["meshes"]["render"]["enabled"]:
+            targets.append(f"{RESULTS}/meshes/{name}/figures/rimls.png")
+    return targets
+
+
+def mesh_view(wildcards):
+    """Camera direction of the renders: the dataset's own 'view', else meshes.render.view."""
+    view = mesh_datasets()[wildcards.mesh].get("view", config["meshes"]["render"]["view"])
+    return ",".join(str(x) for x in view)

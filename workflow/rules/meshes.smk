@@ -20,9 +20,27 @@ rule get_mesh:
         "mlspipe get-mesh '{params.source}' --resolution {params.resolution} -o {output.mesh} 2> {log}"
 
 
+rule get_mesh_source:
+    # only for datasets with a 'clean' file: their source is the noisy input itself
+    input:
+        mesh_noisy_source_input,
+    output:
+        mesh=f"{RESULTS}/meshes/{{mesh}}/source.{mesh_ext()}",
+    params:
+        source=mesh_noisy_source,
+    log:
+        f"{LOGS}/get_mesh_source/{{mesh}}.log",
+    benchmark:
+        f"{BENCH}/get_mesh_source/{{mesh}}.tsv"
+    conda:
+        "../envs/mlspipe.yaml"
+    shell:
+        "mlspipe get-mesh '{params.source}' -o {output.mesh} 2> {log}"
+
+
 rule add_mesh_noise:
     input:
-        mesh=rules.get_mesh.output.mesh,
+        mesh=mesh_noise_input,
     output:
         mesh=f"{RESULTS}/meshes/{{mesh}}/input.{mesh_ext()}",
     params:
@@ -82,11 +100,11 @@ rule render_smoothing:
         # against the clean mesh where noise was added, else the displacement from the input
         error=lambda wc, input: (
             f"--error-of {input.clean} --error-kind surface --error-label 'distance to clean / diagonal'"
-            if float(mesh_noise(wc)) > 0
+            if mesh_has_truth(wc)
             else f"--error-of {input.noisy} --error-kind vertex --error-label 'displacement / diagonal'"
         ),
         size=config["meshes"]["render"]["size"],
-        view=",".join(str(x) for x in config["meshes"]["render"]["view"]),
+        view=mesh_view,
     log:
         f"{LOGS}/render_smoothing/{{mesh}}_sigma~{{msigma}}_iters~{{miters}}.log",
     benchmark:

@@ -46,3 +46,61 @@ rule rimls_compare_figure:
     shell:
         "mlspipe plot-fields {input.imls} {input.rimls} --points {input.points}"
         " --title 'IMLS (left) and RIMLS (right) of {wildcards.dataset}' -o {output.figure} 2> {log}"
+
+
+# RIMLS stage, meshes: feature-preserving smoothing of the configured meshes, a render,
+# and a row in the meshes stage's comparison table (compare_meshes).
+
+
+rule rimls_smooth_mesh:
+    input:
+        mesh=rules.add_mesh_noise.output.mesh,
+    output:
+        mesh=f"{RESULTS}/meshes/{{mesh}}/rimls/smooth.{mesh_ext()}",
+        info=f"{RESULTS}/meshes/{{mesh}}/rimls/smooth.json",
+    params:
+        args=rimls_mesh_args,
+        cutoff=config["meshes"]["cutoff"],
+    threads: 2
+    log:
+        f"{LOGS}/rimls_smooth_mesh/{{mesh}}.log",
+    benchmark:
+        f"{BENCH}/rimls_smooth_mesh/{{mesh}}.tsv"
+    conda:
+        "../envs/mlspipe.yaml"
+    shell:
+        "mlspipe --threads {threads} smooth {input.mesh} -o {output.mesh} --method rimls {params.args}"
+        " --cutoff {params.cutoff} --info {output.info} 2> {log}"
+
+
+rule render_rimls_smoothing:
+    input:
+        noisy=rules.add_mesh_noise.output.mesh,
+        smoothed=rules.rimls_smooth_mesh.output.mesh,
+        clean=rules.get_mesh.output.mesh,
+    output:
+        figure=report(
+            f"{RESULTS}/meshes/{{mesh}}/figures/rimls.png",
+            caption="../report/mesh_rimls.rst",
+            category="RIMLS",
+            subcategory="{mesh}",
+            labels={"mesh": "{mesh}", "figure": "render"},
+        ),
+    params:
+        error=lambda wc, input: (
+            f"--error-of {input.clean} --error-kind surface --error-label 'distance to clean / diagonal'"
+            if mesh_has_truth(wc)
+            else f"--error-of {input.noisy} --error-kind vertex --error-label 'displacement / diagonal'"
+        ),
+        size=config["meshes"]["render"]["size"],
+        view=mesh_view,
+        label=rimls_mesh_label(),
+    log:
+        f"{LOGS}/render_rimls_smoothing/{{mesh}}.log",
+    benchmark:
+        f"{BENCH}/render_rimls_smoothing/{{mesh}}.tsv"
+    conda:
+        "../envs/mlspipe.yaml"
+    shell:
+        "mlspipe render {input.noisy} {input.smoothed} {params.error} --size {params.size} --view={params.view}"
+        " --titles 'input,{params.label}' --title '{wildcards.mesh}: RIMLS' -o {output.figure} 2> {log}"

@@ -248,6 +248,59 @@ properties:
             minimum: 1
             default: 15
             description: Projection steps per point at most (used for the log's sample-projection diagnostic).
+      meshes:
+        type: object
+        default: {}
+        additionalProperties: false
+        description: >
+          Feature-preserving smoothing of meshes from meshes.datasets (mlspipe smooth --method
+          rimls), rendered and added as a row of their comparison tables.
+        properties:
+          datasets:
+            type: array
+            items: {type: string}
+            uniqueItems: true
+            default: []
+            description: Names from meshes.datasets to smooth with RIMLS (none by default).
+          kernel:
+            type: string
+            enum: [gaussian, meshlab]
+            default: gaussian
+            description: "Spatial weight: Gaussian with a global σ (2 mean sample spacings), or MeshLab's compact kernel with a radius per sample."
+          filter_scale:
+            type: number
+            exclusiveMinimum: 0
+            default: 2.0
+            description: MeshLab kernel support in units of the per-sample radius d16/2 (kernel meshlab only).
+          sigma_n:
+            type: number
+            exclusiveMinimum: 0
+            default: 0.4
+            description: Width of the normal weight (0.5 sharp .. 2 smooth).
+          sigma_r:
+            type: number
+            minimum: 0
+            default: 0.5
+            description: Width of the residual weight relative to σ; 0 disables it (as MeshLab).
+          max_refit:
+            type: integer
+            minimum: 1
+            default: 3
+            description: Robust fits per evaluation at most, the first plain fit included.
+          max_iters:
+            type: integer
+            minimum: 1
+            default: 15
+            description: Projection steps per vertex within one pass (MeshLab's MaxProjectionIters).
+          passes:
+            type: integer
+            minimum: 1
+            default: 1
+            description: Passes over the mesh (mlspipe smooth --iterations with --method rimls).
+          normal_filter:
+            type: boolean
+            default: true
+            description: Bilateral pre-filter of the mesh's own normals (false = MeshLab's filter).
 $defs:
   curve_dataset:
     type: object
@@ -281,6 +334,12 @@ $defs:
       source:
         type: string
         description: "pymeshlab:NAME, primitive:NAME (sphere, torus, box) or a mesh file ('{shared_data}' expands)."
+      clean:
+        type: string
+        description: >
+          A clean mesh file with the same vertex order, the ground truth of the
+          comparison when the source is itself noisy (fandisk_noisy0.1.off beside
+          fandisk.off); '{shared_data}' expands. Without it the clean mesh is the source.
       resolution: {type: integer, minimum: 4, default: 40, description: Resolution of a generated primitive.}
       noise:
         type: number
@@ -297,6 +356,12 @@ $defs:
         items: {type: integer, minimum: 0}
         description: Iteration counts for this mesh (default meshes.iterations).
       auto: {type: boolean, description: Also run the automatic choice (default meshes.auto).}
+      view:
+        type: array
+        items: {type: number}
+        minItems: 3
+        maxItems: 3
+        description: Camera direction of this mesh's renders (default meshes.render.view).
   warp_image:
     type: object
     additionalProperties: false
