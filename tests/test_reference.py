@@ -75,8 +75,10 @@ def test_cli_compare_writes_table_json_and_chart(tmp_path, noisy_sphere):
     assert {"meshlab taubin", "meshlab laplacian", "meshlab two_step"} <= set(methods)
     assert any(m.startswith("meshlab rimls") for m in methods) and any(m.startswith("meshlab apss") for m in methods)
     for r in rows:
+        # a sphere has no sharp edge: that column is empty, never NaN
+        assert r["sharp_faces"] == "0" and r["sharp_normal_mean_deg"] == ""
         for k, v in r.items():
-            if k not in ("method", "seconds"):
+            if k not in ("method", "seconds", "sharp_normal_mean_deg"):
                 assert math.isfinite(float(v)), (r["method"], k, v)
     by = {r["method"]: r for r in rows}
     assert float(by["ours"]["out_to_ref_rms"]) < 0.6 * float(by["input (noisy)"]["out_to_ref_rms"])
