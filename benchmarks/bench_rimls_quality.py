@@ -31,28 +31,20 @@ from _common import machine_line, print_table
 
 from mlspipe.datasets import noisy_cube, shared_data_dir
 from mlspipe.io import read_mesh
+from mlspipe.meshes import vertex_normals as mesh_vertex_normals
 from mlspipe.metrics import normal_angle_errors, sharp_edge_faces, vertex_errors
 from mlspipe.mls import IMLSSurface, RIMLSSurface, rimls_smooth
 from mlspipe.reference import meshlab_mls_projection
 
 
 def vertex_normals(v, f):
-    """Area-weighted unit vertex normals (the noisy mesh's own normals)."""
-    fn = np.cross(v[f[:, 1]] - v[f[:, 0]], v[f[:, 2]] - v[f[:, 0]])
-    n = np.zeros_like(v)
-    for j in range(3):
-        np.add.at(n, f[:, j], fn)
-    return n / np.linalg.norm(n, axis=1, keepdims=True)
+    """Unit area-weighted vertex normals (the noisy mesh's own normals)."""
+    return mesh_vertex_normals(v, f)[0]
 
 
 def imls_projection(v, n, sigma, steps=15):
-    """Plain IMLS projection (f from the input samples), kept here rather than in the library."""
-    surf = IMLSSurface(v, n, sigma=sigma)
-    p = v.copy()
-    for _ in range(steps):
-        r = surf(p)
-        p = np.where(r.defined[:, None], p - r.value[:, None] * r.gradient, p)
-    return p
+    """Plain IMLS projection v <- v - f grad f, f from the input samples (for comparison)."""
+    return IMLSSurface(v, n, sigma=sigma).project(v, iterations=steps).positions
 
 
 def methods(v, n):

@@ -101,7 +101,6 @@ def main() -> None:
         numba.set_num_threads(args.threads)
         cv2.setNumThreads(args.threads)
     repeat = 3 if args.quick else 7
-    rng = np.random.default_rng(SEED)
     print(f"# bench_warp: numba {numba.__version__} ({numba.get_num_threads()} threads), "
           f"OpenCV {cv2.__version__} ({cv2.getNumThreads()} threads), numpy {np.__version__}, "
           f"{os.cpu_count()} cores")

@@ -11,26 +11,40 @@ IMLSSurface
 RIMLSSurface, rimls_smooth
     Robust, feature-preserving implicit MLS (Öztireli et al. 2009): evaluation,
     projection, a MeshLab-compatible preset, and mesh smoothing (``mlspipe.mls``).
+smooth
+    Mesh smoothing by MLS projection; numpy arrays, Open3D and PyMeshLab meshes in,
+    the same kind out (``mlspipe.meshes``).
+MLSDeformation, ImageWarper, warp_image
+    MLS image deformation: the map estimated once from source handles, the backward
+    warp through ``cv2.remap`` (``mlspipe.warp``).
 RadiusSearch, Neighbors
     Open3D KD-tree radius search returning CSR arrays (``mlspipe.neighbors``).
-read_points, write_points
-    Oriented point sets from CSV, .mat, .xyzn, .ply (``mlspipe.io``).
+read_points, write_points, read_mesh, write_mesh
+    Oriented point sets from CSV, .mat, .xyzn, .ply; meshes from .off, .ply, .obj
+    (``mlspipe.io``).
 """
 
 __version__ = "0.1.0"
 
-__all__ = ["IMLSSurface", "MLSResult", "RIMLSSurface", "rimls_smooth", "RadiusSearch", "Neighbors",
-           "read_points", "write_points", "__version__"]
+__all__ = ["IMLSSurface", "MLSResult", "RIMLSSurface", "rimls_smooth", "smooth", "MLSDeformation", "ImageWarper",
+           "warp_image", "RadiusSearch", "Neighbors", "read_points", "write_points", "read_mesh", "write_mesh",
+           "__version__"]
 
 _LAZY = {
     "IMLSSurface": "mlspipe.mls",
     "MLSResult": "mlspipe.mls",
     "RIMLSSurface": "mlspipe.mls",
     "rimls_smooth": "mlspipe.mls",
+    "smooth": "mlspipe.meshes",
+    "MLSDeformation": "mlspipe.warp",
+    "ImageWarper": "mlspipe.warp",
+    "warp_image": "mlspipe.warp",
     "RadiusSearch": "mlspipe.neighbors",
     "Neighbors": "mlspipe.neighbors",
     "read_points": "mlspipe.io",
     "write_points": "mlspipe.io",
+    "read_mesh": "mlspipe.io",
+    "write_mesh": "mlspipe.io",
 }
 
 

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from ._typing import ArrayLike, BoolArray, FloatArray
+from ._typing import ArrayLike, FloatArray
 from ._validate import as_points
 
 __all__ = ["grid_axes", "zero_level_set"]

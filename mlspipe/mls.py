@@ -26,6 +26,17 @@ log = logging.getLogger(__name__)
 _RADIUS_SLACK = 1.0 + 1e-9
 
 
+def _grid_axes(x: ArrayLike, y: ArrayLike, dim: int) -> tuple[FloatArray, FloatArray]:
+    """Check the node coordinates of a 2D grid evaluation; return them as float arrays."""
+    if dim != 2:
+        raise ValueError(f"grid evaluation needs 2D samples, these are {dim}D")
+    xs, ys = (np.asarray(v, dtype=np.float64) for v in (x, y))
+    for name, v in (("x", xs), ("y", ys)):
+        if v.ndim != 1 or v.size < 2 or not np.all(np.diff(v) > 0):
+            raise ValueError(f"{name} must be a strictly increasing 1D array of >= 2 values")
+    return xs, ys
+
+
 class MLSResult(NamedTuple):
     """Value of an MLS implicit function at query points.
 
@@ -267,12 +278,7 @@ class IMLSSurface:
             ``f[j, i] = f(x[i], y[j])``, 0 where undefined.
         defined : (H, W) bool ndarray
         """
-        if self.dim != 2:
-            raise ValueError(f"grid evaluation needs 2D samples, these are {self.dim}D")
-        xs, ys = (np.asarray(v, dtype=np.float64) for v in (x, y))
-        for name, v in (("x", xs), ("y", ys)):
-            if v.ndim != 1 or v.size < 2 or not np.all(np.diff(v) > 0):
-                raise ValueError(f"{name} must be a strictly increasing 1D array of >= 2 values")
+        xs, ys = _grid_axes(x, y, self.dim)
         return _imls.imls_grid(xs, ys, self.points, self.normals, sigma=self.sigma, cutoff=self.cutoff)
 
 
@@ -552,12 +558,7 @@ class RIMLSSurface:
             ``f[j, i] = f(x[i], y[j])``, 0 where undefined.
         defined : (H, W) bool ndarray
         """
-        if self.dim != 2:
-            raise ValueError(f"grid evaluation needs 2D samples, these are {self.dim}D")
-        xs, ys = (np.asarray(v, dtype=np.float64) for v in (x, y))
-        for name, v in (("x", xs), ("y", ys)):
-            if v.ndim != 1 or v.size < 2 or not np.all(np.diff(v) > 0):
-                raise ValueError(f"{name} must be a strictly increasing 1D array of >= 2 values")
+        xs, ys = _grid_axes(x, y, self.dim)
         gx, gy = np.meshgrid(xs, ys)
         res = self(np.c_[gx.ravel(), gy.ravel()], gradient=False)
         return res.value.reshape(gy.shape), res.defined.reshape(gy.shape)

@@ -299,6 +299,13 @@ def _raster_kernel(FXf, FYf, nx, ny, x0, y0, step, row_lo, row_hi, nbands, map_x
         r1 = (band + 1) * H // nbands
         if r1 <= r0:
             continue
+        # each band initialises its own rows (uncovered: -1, no triangle, not flipped)
+        for r in range(r0, r1):
+            for c in range(W):
+                map_x[r, c] = -1.0
+                map_y[r, c] = -1.0
+                count[r, c] = 0
+                flipped[r, c] = False
         for j in range(ny - 1):
             if row_hi[j] < r0 or row_lo[j] > r1 - 1:
                 continue
@@ -372,7 +379,7 @@ def _raster_kernel(FXf, FYf, nx, ny, x0, y0, step, row_lo, row_hi, nbands, map_x
 
 
 def exact_inverse(fx: FloatArray, fy: FloatArray, shape: tuple[int, int], *, x0: float, y0: float,
-                  step: float) -> tuple[FloatArray, FloatArray, np.ndarray, BoolArray]:
+                  step: float, out: tuple | None = None) -> tuple[FloatArray, FloatArray, np.ndarray, BoolArray]:
     """Invert a forward map sampled on a regular grid by rasterising its deformed triangles.
 
     Parameters
@@ -393,6 +400,12 @@ def exact_inverse(fx: FloatArray, fy: FloatArray, shape: tuple[int, int], *, x0:
         in fold-overs); exact thanks to the top-left rule.
     flipped : (H, W) bool ndarray
         True where the chosen triangle is flipped (det J < 0).
+
+    Other parameters
+    ----------------
+    out : tuple of 4 ndarrays, optional
+        ``(map_x, map_y, count, flipped)`` of the shapes and dtypes above, overwritten
+        and returned (for repeated updates without new allocations).
     """
     fx = np.ascontiguousarray(fx, np.float64)
     fy = np.ascontiguousarray(fy, np.float64)
@@ -404,10 +417,13 @@ def exact_inverse(fx: FloatArray, fy: FloatArray, shape: tuple[int, int], *, x0:
     ny, nx = fx.shape
     lo = np.minimum(fy[:-1].min(axis=1), fy[1:].min(axis=1))
     hi = np.maximum(fy[:-1].max(axis=1), fy[1:].max(axis=1))
-    map_x = np.full((H, W), -1.0, np.float32)
-    map_y = np.full((H, W), -1.0, np.float32)
-    count = np.zeros((H, W), np.uint16)
-    flipped = np.zeros((H, W), np.bool_)
+    if out is None:
+        out = (np.empty((H, W), np.float32), np.empty((H, W), np.float32), np.empty((H, W), np.uint16),
+               np.empty((H, W), np.bool_))
+    map_x, map_y, count, flipped = out
+    for arr, dtype in zip(out, (np.float32, np.float32, np.uint16, np.bool_)):
+        if arr.shape != (H, W) or arr.dtype != dtype or not arr.flags.c_contiguous:
+            raise ValueError(f"out: arrays must be C-contiguous ({H}, {W}) float32, float32, uint16, bool")
     nbands = max(1, min(H, 4 * numba.get_num_threads()))
     _raster_kernel(fx.ravel(), fy.ravel(), nx, ny, float(x0), float(y0), float(step), lo, hi, nbands,
                    map_x, map_y, count, flipped)
@@ -559,6 +575,7 @@ class ImageWarper:
         self.precomputed = bool(precompute) and inverse == "exact"
         self._forward = (MLSDeformation(p, nodes, method=method, alpha=self.alpha, segments=s)
                          if self.precomputed else None)
+        self._buffers = None  # reused by warp(); map() returns fresh arrays
 
     def _forward_map(self, q, t):
         """f at the grid nodes, (ny, nx, 2): from the precomputation, or evaluated afresh."""
@@ -593,12 +610,15 @@ class ImageWarper:
         -------
         BackwardMap
         """
+        return self._map(target, target_segments, out=None)
+
+    def _map(self, target, target_segments, *, out):
         q, t = self._targets(target, target_segments)
         H, W = self.shape
         if self.inverse == "exact":
             f = self._forward_map(q, t)
             mx, my, count, flipped = exact_inverse(f[..., 0], f[..., 1], self.shape, x0=self.x[0], y0=self.y[0],
-                                                   step=self.step)
+                                                   step=self.step, out=out)
             return BackwardMap(mx, my, count, flipped)
         # swap: the MLS map from q to p, at the output nodes
         check_handles(q, self.source, segments=t if t is not None else None,
@@ -619,8 +639,13 @@ class ImageWarper:
         image = np.asarray(image)
         if image.shape[:2] != self.shape:
             raise ValueError(f"image has size {image.shape[:2]}, the warper was built for {self.shape}")
-        return remap(image, self.map(target, target_segments=target_segments), interpolation=interpolation,
-                     border=border, fill=fill)
+        # the map is used at once and not returned: reuse this warper's buffers
+        if self.inverse == "exact" and self._buffers is None:
+            H, W = self.shape
+            self._buffers = (np.empty((H, W), np.float32), np.empty((H, W), np.float32),
+                             np.empty((H, W), np.uint16), np.empty((H, W), np.bool_))
+        bmap = self._map(target, target_segments, out=self._buffers if self.inverse == "exact" else None)
+        return remap(image, bmap, interpolation=interpolation, border=border, fill=fill)
 
 
 # --- remap -----------------------------------------------------------------------------------
@@ -745,7 +770,10 @@ def remap(image: np.ndarray, bmap: BackwardMap, *, interpolation: str = "linear"
         # converting once up front gives the same pixels, faster (not offered for every
         # depth and interpolation, hence only here)
         mx, my = cv2.convertMaps(mx, my, cv2.CV_16SC2)
-    covered = bmap.count > 0
+    # Uncovered pixels hold the map value -1: with a constant border OpenCV reads them as
+    # the border colour (the fill) already, for every interpolation (at an integer
+    # position all weight is on that pixel); other borders need the explicit pass.
+    covered = None if bmode == cv2.BORDER_CONSTANT else bmap.count > 0
     if channels == 4:
         # premultiplied alpha: interpolate colour * alpha, then divide
         f = img.astype(np.float32)
@@ -757,7 +785,8 @@ def remap(image: np.ndarray, bmap: BackwardMap, *, interpolation: str = "linear"
         safe = np.where(alpha > 0, alpha, 1.0)
         out[..., :3] = np.where(alpha > 0, out[..., :3] * (top / safe), 0.0)
         out[..., 3:4] = alpha
-        out[~covered] = colour
+        if covered is not None:
+            out[~covered] = colour
         if img.dtype != np.float32:
             out = np.clip(np.rint(out), 0, top).astype(img.dtype)
     else:
@@ -765,7 +794,7 @@ def remap(image: np.ndarray, bmap: BackwardMap, *, interpolation: str = "linear"
         out = cv2.remap(src, mx, my, flag, borderMode=bmode, borderValue=tuple(colour) + (0,) * (4 - len(colour)))
         if out.ndim == 2:
             out = out[..., None]
-        if not covered.all():
+        if covered is not None and not covered.all():
             out[~covered] = np.asarray(colour, np.float64).astype(out.dtype)
     if np.issubdtype(out.dtype, np.floating):
         np.nan_to_num(out, copy=False)

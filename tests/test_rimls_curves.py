@@ -93,6 +93,28 @@ def test_rimls_keeps_the_corners(shape):
         assert r["corner"] <= 0.025, (shape, seed, r)
 
 
+def test_the_configured_examples_hausdorff_is_smaller_with_rimls():
+    # The default run's figures (config.yaml: curves.datasets square_outliers and
+    # star_outliers, drawn by the rimls stage). Over other seeds the star's Hausdorff
+    # distance is not always smaller (see the xfail below); the seeds here are the
+    # config's, read from it, not chosen by this test.
+    import yaml
+
+    from conftest import REPO
+
+    cfg = yaml.safe_load((REPO / "config.yaml").read_text())
+    names = cfg["rimls"]["curves"]["datasets"]
+    assert sorted(names) == ["square_outliers", "star_outliers"]
+    for name in names:
+        gen = cfg["curves"]["datasets"][name]["generate"]
+        shape = gen.pop("shape")
+        assert gen.pop("noise") == 0.005 and gen.pop("outliers") == 0.05
+        assert gen.pop("n") == SHAPES[shape][2]
+        r, i = errors(shape, gen.pop("seed"))
+        assert not gen
+        assert r["hausdorff"] < 0.6 * i["hausdorff"], (name, r, i)   # measured 0.28 (square), 0.46 (star)
+
+
 @pytest.mark.xfail(strict=True, reason=(
     "known limitation: an outlier lying next to the star grows a spur of the zero set; on "
     "seeds 5, 7-10 the spur joins the main RIMLS curve and the two-sided Hausdorff distance "

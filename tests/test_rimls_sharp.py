@@ -7,27 +7,19 @@ import pytest
 
 from mlspipe.datasets import noisy_cube
 from mlspipe.io import read_mesh
+from mlspipe.meshes import vertex_normals as mesh_vertex_normals
 from mlspipe.metrics import normal_angle_errors, sharp_edge_faces, vertex_errors
 from mlspipe.mls import IMLSSurface, RIMLSSurface, rimls_smooth
 
 
 def vertex_normals(v, f):
-    """Area-weighted unit vertex normals of a triangle mesh (the mesh's own normals)."""
-    fn = np.cross(v[f[:, 1]] - v[f[:, 0]], v[f[:, 2]] - v[f[:, 0]])
-    n = np.zeros_like(v)
-    for j in range(3):
-        np.add.at(n, f[:, j], fn)
-    return n / np.linalg.norm(n, axis=1, keepdims=True)
+    """Unit area-weighted vertex normals (the noisy mesh's own normals)."""
+    return mesh_vertex_normals(v, f)[0]
 
 
 def imls_projection(v, n, sigma, steps=15):
     """Plain IMLS projection v <- v - f grad f, f from the input samples (for comparison)."""
-    surf = IMLSSurface(v, n, sigma=sigma)
-    p = v.copy()
-    for _ in range(steps):
-        r = surf(p)
-        p = np.where(r.defined[:, None], p - r.value[:, None] * r.gradient, p)
-    return p
+    return IMLSSurface(v, n, sigma=sigma).project(v, iterations=steps).positions
 
 
 def test_noisy_cube_rimls_keeps_edges_imls_rounds_them():
@@ -78,7 +70,6 @@ def test_smooth_cli_rimls_is_the_library_and_keeps_the_cube_sharp(tmp_path):
     from conftest import run_cli
     from mlspipe.compare import mesh_metrics
     from mlspipe.io import read_mesh, write_mesh
-    from mlspipe.meshes import vertex_normals as mesh_vertex_normals
 
     clean, noisy, faces = noisy_cube(12, noise=0.1, seed=5)
     write_mesh(tmp_path / "cube.off", noisy, faces)

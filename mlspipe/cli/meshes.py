@@ -180,17 +180,11 @@ def run_add_noise(args) -> int:
     return 0
 
 
-def _read_mesh_for(path: str, what: str = "mesh"):
-    from ..io import read_mesh
-
-    return read_mesh(path)
-
-
 def run_smooth(args) -> int:
-    from ..io import InputError, atomic_path, write_mesh
+    from ..io import InputError, atomic_path, read_mesh, write_mesh
     from ..meshes import mesh_scale, smooth_arrays
 
-    m = _read_mesh_for(args.mesh)
+    m = read_mesh(args.mesh)
     sigma = args.sigma
     if args.sigma_edges is not None:
         if not args.sigma_edges > 0:
@@ -250,11 +244,11 @@ def _label_path(spec: str) -> tuple[str, str]:
 
 def run_compare(args) -> int:
     from ..compare import compare_meshes, write_table
-    from ..io import InputError
+    from ..io import InputError, read_mesh
     from ..render import plot_compare
 
-    inp = _read_mesh_for(args.input)
-    clean = _read_mesh_for(args.clean) if args.clean else None
+    inp = read_mesh(args.input)
+    clean = read_mesh(args.clean) if args.clean else None
     if clean is not None and clean.vertices.shape != inp.vertices.shape:
         raise InputError(args.clean, f"has {len(clean.vertices)} vertices, {args.input} has {len(inp.vertices)}: "
                                      "the ground truth must have the same vertex order")
@@ -263,7 +257,7 @@ def run_compare(args) -> int:
     results = {}
     for spec in args.result:
         label, path = _label_path(spec)
-        m = _read_mesh_for(path)
+        m = read_mesh(path)
         if m.vertices.shape != inp.vertices.shape:
             raise InputError(path, f"has {len(m.vertices)} vertices, the input {len(inp.vertices)}")
         results[label] = m.vertices
@@ -288,11 +282,11 @@ def run_compare(args) -> int:
 def run_render(args) -> int:
     import numpy as np
 
-    from ..io import InputError
+    from ..io import InputError, read_mesh
     from ..metrics import bbox_diagonal, point_to_surface, vertex_errors
     from ..render import render_mesh_panels
 
-    meshes = [_read_mesh_for(p) for p in args.meshes]
+    meshes = [read_mesh(p) for p in args.meshes]
     for p, m in zip(args.meshes, meshes):
         if not len(m.faces):
             raise InputError(p, "has no faces to render")
@@ -308,7 +302,7 @@ def run_render(args) -> int:
         raise ValueError(f"--view must be three numbers x,y,z, not all zero; got {args.view!r}") from None
     scalar = None
     if args.error_of:
-        ref = _read_mesh_for(args.error_of)
+        ref = read_mesh(args.error_of)
         last = meshes[-1]
         diag = bbox_diagonal(ref.vertices)
         if args.error_kind == "vertex":

@@ -2,8 +2,6 @@
 
 Modules
 -------
-weights
-    MLS weight functions (Gaussian with cut-off).
 imls
     Implicit MLS with a constant local fit: f, grad f, on CSR neighbour lists and
     on regular 2D grids.
@@ -12,6 +10,9 @@ rimls
     per-sample radius, a bilateral normal filter.
 cellgrid
     Counting-sorted uniform cell grid and exact k-nearest-neighbour distances.
+deform
+    MLS image deformation (Schaefer et al. 2006): affine, similarity, rigid maps of
+    point and line-segment handles, with the precomputation for fixed source handles.
 """
 
 import os as _os
