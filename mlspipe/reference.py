@@ -37,6 +37,21 @@ class ReferenceError(RuntimeError):
     """A PyMeshLab filter did not do what it was asked (for example, moved nothing)."""
 
 
+def _checked(what: str, result, given: FloatArray, min_moved: int) -> FloatArray:
+    """A filter's output positions, refused unless it returned one finite point per input
+    and moved at least ``min_moved`` of them."""
+    out = np.array(result, dtype=np.float64)
+    if out.shape != given.shape:
+        raise ReferenceError(f"{what} returned {out.shape[0]} points for {given.shape[0]}")
+    moved = int(np.count_nonzero(np.any(out != given, axis=1)))
+    if moved < min_moved:
+        raise ReferenceError(f"{what} moved {moved} of {given.shape[0]} points "
+                             f"(fewer than {min_moved}): its result is not a reference")
+    if not np.isfinite(out).all():
+        raise ReferenceError(f"{what} produced non-finite positions")
+    return out
+
+
 def meshlab_mls_projection(points: ArrayLike, normals: ArrayLike, queries: ArrayLike | None = None, *,
                            method: str = "rimls", filter_scale: float = 2.0, sigma_n: float = 0.75,
                            max_refitting_iters: int = 3, max_projection_iters: int = 15,
@@ -93,16 +108,7 @@ def meshlab_mls_projection(points: ArrayLike, normals: ArrayLike, queries: Array
     else:
         ms.compute_mls_projection_apss(**common, sphericalparameter=float(spherical_parameter),
                                        accuratenormal=bool(accurate_normal))
-    out = np.array(ms.mesh(1).vertex_matrix(), dtype=np.float64)
-    if out.shape != q.shape:
-        raise ReferenceError(f"MeshLab {method} returned {out.shape[0]} points for {q.shape[0]} queries")
-    moved = int(np.count_nonzero(np.any(out != q, axis=1)))
-    if moved < min_moved:
-        raise ReferenceError(f"MeshLab {method} moved {moved} of {q.shape[0]} points "
-                             f"(fewer than {min_moved}): its result is not a reference")
-    if not np.isfinite(out).all():
-        raise ReferenceError(f"MeshLab {method} produced non-finite positions")
-    return out
+    return _checked(f"MeshLab {method}", ms.mesh(1).vertex_matrix(), q, min_moved)
 
 
 #: PyMeshLab 2025.7 smoothing filters by short name, with the defaults used here
@@ -153,13 +159,4 @@ def meshlab_smoothing(vertices: ArrayLike, faces: ArrayLike, filter: str = "taub
     ms = ml.MeshSet()
     ms.add_mesh(ml.Mesh(vertex_matrix=v, face_matrix=f.astype(np.int32)), "input")
     getattr(ms, name)(**args)
-    out = np.array(ms.current_mesh().vertex_matrix(), dtype=np.float64)
-    if out.shape != v.shape:
-        raise ReferenceError(f"MeshLab {name} returned {out.shape[0]} vertices for {v.shape[0]}")
-    moved = int(np.count_nonzero(np.any(out != v, axis=1)))
-    if moved < min_moved:
-        raise ReferenceError(f"MeshLab {name} moved {moved} of {v.shape[0]} vertices "
-                             f"(fewer than {min_moved}): its result is not a reference")
-    if not np.isfinite(out).all():
-        raise ReferenceError(f"MeshLab {name} produced non-finite positions")
-    return out
+    return _checked(f"MeshLab {name}", ms.current_mesh().vertex_matrix(), v, min_moved)
