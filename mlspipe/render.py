@@ -202,6 +202,11 @@ def _render_frame(meshes, colors, size: int, view, subdivide: int) -> list[np.nd
 
 
 def _render_child(conn, meshes, colors, size, view, subdivide):  # pragma: no cover - runs in a child process
+    import os
+
+    # Open3D prints its warnings (e.g. "GLFW init failed ... headless mode") on stdout:
+    # send them to stderr, which the command's log captures, not to the user's terminal
+    os.dup2(2, 1)
     try:
         conn.send(("ok", _render_frame(meshes, colors, size, view, subdivide)))
     except BaseException as exc:
