@@ -12,23 +12,18 @@ from mlspipe.meshes import (add_noise, as_arrays, make_primitive, mean_edge_leng
 from mlspipe.mls import IMLSSurface
 
 from conftest import run_cli
+from test_imls import brute_force_imls
 
 
 def brute_force_projection(points, normals, x, *, sigma, cutoff, iterations):
-    """The exercise's projection, one query at a time, written out from mls-math.md §1."""
+    """The exercise's projection x <- x - f grad f, one query at a time, with f and grad f
+    from the brute-force loop of test_imls (mls-math.md §1); stops where f is undefined."""
     x = np.array(x, dtype=np.float64)
     for _ in range(iterations):
-        t = x - points
-        r2 = np.einsum("ij,ij->i", t, t)
-        near = r2 < (cutoff * sigma) ** 2
-        if not near.any():
+        f, grad, defined = brute_force_imls(x[None], points, normals, sigma, cutoff)
+        if not defined[0]:
             break
-        w = np.exp(-r2[near] / sigma**2)
-        g = np.einsum("ij,ij->i", normals[near], t[near])
-        f = np.sum(w * g) / np.sum(w)
-        grad_w = -2.0 / sigma**2 * t[near] * w[:, None]
-        grad = (np.sum(w[:, None] * normals[near], axis=0) + np.sum(grad_w * (g - f)[:, None], axis=0)) / np.sum(w)
-        x = x - f * grad
+        x = x - f[0] * grad[0]
     return x
 
 

@@ -146,24 +146,30 @@ def knn_cell_size(points: FloatArray, k: int) -> float:
 
 
 @numba.njit(cache=True)
+def _insert_k(best, found, r2, k):
+    """Insert r2 into the ascending k-best list best[:found]; return the new count."""
+    if found < k:
+        pos = found
+        found += 1
+    elif r2 < best[k - 1]:
+        pos = k - 1
+    else:
+        return found
+    while pos > 0 and best[pos - 1] > r2:
+        best[pos] = best[pos - 1]
+        pos -= 1
+    best[pos] = r2
+    return found
+
+
+@numba.njit(cache=True)
 def _scan_knn(spts, s0, s1, x0, x1, x2, best, found, k):
     """Insert the cell-sorted points spts[s0:s1] into the sorted k-best list; return the new count."""
     for s in range(s0, s1):
         d0 = spts[s, 0] - x0
         d1 = spts[s, 1] - x1
         d2 = spts[s, 2] - x2
-        r2 = d0 * d0 + d1 * d1 + d2 * d2
-        if found < k:
-            pos = found
-            found += 1
-        elif r2 < best[k - 1]:
-            pos = k - 1
-        else:
-            continue
-        while pos > 0 and best[pos - 1] > r2:
-            best[pos] = best[pos - 1]
-            pos -= 1
-        best[pos] = r2
+        found = _insert_k(best, found, d0 * d0 + d1 * d1 + d2 * d2, k)
     return found
 
 
@@ -270,23 +276,6 @@ def _knn_block(spts, k, lo, cell, dims, start, nblocks, out, unsure):
                         x2 - (lo[2] + (ck - 1) * cell), lo[2] + (ck + 2) * cell - x2)
             out[q] = kth
             unsure[q] = kth > reach * reach
-
-
-@numba.njit(cache=True)
-def _insert_k(best, found, r2, k):
-    """Insert r2 into the ascending k-best list best[:found]; return the new count."""
-    if found < k:
-        pos = found
-        found += 1
-    elif r2 < best[k - 1]:
-        pos = k - 1
-    else:
-        return found
-    while pos > 0 and best[pos - 1] > r2:
-        best[pos] = best[pos - 1]
-        pos -= 1
-    best[pos] = r2
-    return found
 
 
 @numba.njit(parallel=True, cache=True)

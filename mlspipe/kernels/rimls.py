@@ -348,6 +348,14 @@ def _evaluate(x0, x1, x2, cand, nc, spts, snrm, ssup2, sinv2, sinvs, kind, inv_s
     out[5] = k
 
 
+@numba.njit(cache=True)
+def _buffers(cap):
+    """Scratch arrays of one thread for ``cap`` candidates: indices, weights, weight
+    derivatives, offsets, (x - p, |x - p|^2) and normals."""
+    return (np.empty(cap, np.int64), np.empty(cap), np.empty(cap), np.empty(cap), np.empty((cap, 4)),
+            np.empty((cap, 3)))
+
+
 @numba.njit(parallel=True, cache=True)
 def _rimls_kernel(queries, qorder, lo, cell, dims, start, spts, snrm, sgat2, ssup2, sinv2, sinvs, kind, margin,
                   inv_sn2, inv_sr, refit_thr, min_refit, max_refit, max_iters, tol, step_rule, nblocks,
@@ -355,12 +363,7 @@ def _rimls_kernel(queries, qorder, lo, cell, dims, start, spts, snrm, sgat2, ssu
     m = queries.shape[0]
     for b in numba.prange(nblocks):
         cap = 256
-        cand = np.empty(cap, np.int64)
-        bw = np.empty(cap)
-        bdw = np.empty(cap)
-        bg = np.empty(cap)
-        bpx = np.empty((cap, 4))
-        bn = np.empty((cap, 3))
+        cand, bw, bdw, bg, bpx, bn = _buffers(cap)
         out = np.zeros(6)
         for qq in range(b * m // nblocks, (b + 1) * m // nblocks):
             q = qorder[qq]
@@ -376,12 +379,7 @@ def _rimls_kernel(queries, qorder, lo, cell, dims, start, spts, snrm, sgat2, ssu
             nc = _gather(x0, x1, x2, lo, cell, dims, start, spts, sgat2, cand)
             if nc < 0:
                 cap = 2 * (-nc)
-                cand = np.empty(cap, np.int64)
-                bw = np.empty(cap)
-                bdw = np.empty(cap)
-                bg = np.empty(cap)
-                bpx = np.empty((cap, 4))
-                bn = np.empty((cap, 3))
+                cand, bw, bdw, bg, bpx, bn = _buffers(cap)
                 nc = _gather(x0, x1, x2, lo, cell, dims, start, spts, sgat2, cand)
             st = NOT_CONVERGED if max_iters > 0 else OK
             it = 0
@@ -432,12 +430,7 @@ def _rimls_kernel(queries, qorder, lo, cell, dims, start, spts, snrm, sgat2, ssu
                     nc = _gather(x0, x1, x2, lo, cell, dims, start, spts, sgat2, cand)
                     if nc < 0:
                         cap = 2 * (-nc)
-                        cand = np.empty(cap, np.int64)
-                        bw = np.empty(cap)
-                        bdw = np.empty(cap)
-                        bg = np.empty(cap)
-                        bpx = np.empty((cap, 4))
-                        bn = np.empty((cap, 3))
+                        cand, bw, bdw, bg, bpx, bn = _buffers(cap)
                         nc = _gather(x0, x1, x2, lo, cell, dims, start, spts, sgat2, cand)
             pos[q, 0] = x0
             pos[q, 1] = x1
