@@ -77,23 +77,39 @@ class IMLSProjection(NamedTuple):
     researched: int
 
 
-def _cells(points: FloatArray, size: float) -> tuple[np.ndarray, np.ndarray, FloatArray]:
-    """Group points in cubic cells of side ``size``.
+class _Cells(NamedTuple):
+    order: np.ndarray       # point indices sorted by group, then by cell
+    cell_ptr: np.ndarray    # points of cell c: order[cell_ptr[c]:cell_ptr[c + 1]]
+    centres: FloatArray     # (ncell, d) cell centres
+    group_ptr: np.ndarray   # cells of group g: group_ptr[g]:group_ptr[g + 1]
+    group_centres: FloatArray  # (ngroup, d)
 
-    Returns ``order`` (point indices sorted by cell), ``cell_ptr`` (the points of
-    cell ``c`` are ``order[cell_ptr[c]:cell_ptr[c + 1]]``) and the cells' centres.
+
+def _cells(points: FloatArray, size: float, *, group: int = 2) -> _Cells:
+    """Group points in cubic cells of side ``size``, and the cells in blocks of ``group``^d.
+
+    Cells are numbered block by block, so that the cells of one block are consecutive.
     """
     lo = points.min(axis=0)
     ijk = np.floor((points - lo) / size).astype(np.int64)
-    span = ijk.max(axis=0) + 1
-    key = np.ravel_multi_index(ijk.T, tuple(int(s) for s in span)) if np.prod(span.astype(float)) < 2**62 \
-        else np.unique(ijk, axis=0, return_inverse=True)[1].ravel()
+    gijk = ijk // group
+    span = gijk.max(axis=0) + 1
+    if np.prod(span.astype(float)) * group ** points.shape[1] < 2**62:
+        sub = np.ravel_multi_index((ijk - gijk * group).T, (group,) * points.shape[1])
+        key = np.ravel_multi_index(gijk.T, tuple(int(s) for s in span)) * group ** points.shape[1] + sub
+    else:  # pragma: no cover - astronomically many cells
+        key = np.unique(np.c_[gijk, ijk], axis=0, return_inverse=True)[1].ravel()
     order = np.argsort(key, kind="stable")
     sk = key[order]
     starts = np.flatnonzero(np.r_[True, sk[1:] != sk[:-1]])
-    cell_ptr = np.r_[starts, sk.size].astype(np.int64)
-    centres = lo + (ijk[order[starts]] + 0.5) * size
-    return order.astype(np.int64), cell_ptr, centres
+    first = order[starts]
+    cell_ptr = np.r_[starts, key.size].astype(np.int64)
+    centres = lo + (ijk[first] + 0.5) * size
+    g = gijk[first]
+    gstarts = np.flatnonzero(np.r_[True, (g[1:] != g[:-1]).any(axis=1)])
+    group_ptr = np.r_[gstarts, len(first)].astype(np.int64)
+    group_centres = lo + (g[gstarts] + 0.5) * (size * group)
+    return _Cells(order.astype(np.int64), cell_ptr, centres, group_ptr, group_centres)
 
 
 class IMLSSurface:
@@ -227,7 +243,10 @@ class IMLSSurface:
         done = np.zeros(m, np.int64)
         if m == 0 or iterations == 0:
             return IMLSProjection(out, ~undefined, done, 0)
-        radius = (self.support + margin + 0.5 * cell * np.sqrt(self.dim)) * _RADIUS_SLACK
+        group = 2
+        # a block of group^d cells is searched once, around its centre; each cell then keeps
+        # the block's candidates that can be within reach of its own queries (the kernel)
+        radius = (self.support + margin + 0.5 * group * cell * np.sqrt(self.dim)) * _RADIUS_SLACK
         search = RadiusSearch(self.points, radius=radius)
         say = log.info if progress else log.debug
         todo = np.arange(m)
@@ -235,22 +254,24 @@ class IMLSSurface:
         rounds = 0
         while todo.size:
             start = out[todo]
-            order, cell_ptr, centres = _cells(start, cell)
-            ncell = cell_ptr.size - 1
+            cells = _cells(start, cell, group=group)
+            ngroup = cells.group_ptr.size - 1
             left = iterations - done[todo]
             sub_out = start.copy()
             sub_done = np.zeros(todo.size, np.int64)
             sub_status = np.zeros(todo.size, np.int8)
-            for rows, nb in search.query_chunks(centres, target_pairs=target_pairs, first_chunk=2048):
-                c_ptr = cell_ptr[rows.start:rows.stop + 1]
+            for rows, nb in search.query_chunks(cells.group_centres, target_pairs=target_pairs, first_chunk=512):
+                g_lo, g_hi = cells.group_ptr[rows.start], cells.group_ptr[rows.stop]
+                c_ptr = cells.cell_ptr[g_lo:g_hi + 1]
+                groups = np.repeat(np.arange(rows.stop - rows.start), np.diff(cells.group_ptr[rows.start:rows.stop + 1]))
+                sel = cells.order[c_ptr[0]:c_ptr[-1]]
                 o, dn, st = _imls.imls_project_cells(
-                    start, self.points, self.normals, order[c_ptr[0]:c_ptr[-1]], c_ptr - c_ptr[0],
+                    start, self.points, self.normals, sel, c_ptr - c_ptr[0],
                     nb.indptr, nb.indices, sigma=self.sigma, cutoff=self.cutoff, margin=margin,
-                    iterations=left, out=sub_out)
-                sel = order[c_ptr[0]:c_ptr[-1]]
+                    iterations=left, out=sub_out, groups=groups, centres=cells.centres[g_lo:g_hi])
                 sub_done[sel], sub_status[sel] = dn[sel], st[sel]
-                say("projection: cells %d-%d of %d (%d queries, %.0f candidates per cell)", rows.start,
-                    rows.stop, ncell, sel.size, nb.indices.size / max(rows.stop - rows.start, 1))
+                say("projection: cell blocks %d-%d of %d (%d queries, %.0f candidates per block)", rows.start,
+                    rows.stop, ngroup, sel.size, nb.indices.size / max(rows.stop - rows.start, 1))
             out[todo] = sub_out
             done[todo] += sub_done
             undefined[todo[sub_status == 1]] = True

@@ -52,6 +52,37 @@ def test_projection_equals_brute_force_loop(rng):
     assert surf.project(q, iterations=3, margin=0.005, cell=0.05).researched > 0
 
 
+def test_cell_kernel_shared_lists_and_shells_change_nothing(rng):
+    """Cells sharing one candidate list, each keeping only the shells of candidates that can
+    reach its queries, give the same steps as the full list: for any point given as the
+    cells' centres (the pruning rests only on the triangle inequality)."""
+    from mlspipe.kernels.imls import imls_project_cells
+
+    p = unit_sphere_points(rng, 500)
+    n = p + 0.1 * rng.standard_normal(p.shape)
+    n /= np.linalg.norm(n, axis=1, keepdims=True)
+    q = p[:60] * rng.uniform(0.9, 1.1, size=(60, 1))
+    order = rng.permutation(60)
+    cell_ptr = np.array([0, 7, 8, 30, 31, 60])  # 5 cells, two of one query
+    everything = np.arange(500)
+    want = np.array([brute_force_projection(p, n, x, sigma=0.3, cutoff=3.0, iterations=3) for x in q])
+    kw = dict(sigma=0.3, cutoff=3.0, margin=0.15, iterations=3)  # reach 1.05: about a third of the samples
+    full, full_done, full_status = imls_project_cells(q, p, n, order, cell_ptr, np.array([0, 500]), everything,
+                                                      groups=np.zeros(5, np.int64), **kw)
+    ok = full_status == 0
+    assert ok.mean() > 0.8
+    np.testing.assert_allclose(full[ok], want[ok], rtol=0, atol=1e-11)
+    for centres in (q[order[cell_ptr[:-1]]], rng.uniform(-2, 2, (5, 3)), np.zeros((5, 3))):
+        for shells in (1, 3, 16):
+            got, done, status = imls_project_cells(q, p, n, order, cell_ptr, np.array([0, 500]), everything,
+                                                   groups=np.zeros(5, np.int64), centres=centres, shells=shells, **kw)
+            np.testing.assert_allclose(got, full, rtol=0, atol=1e-13)
+            assert (done == full_done).all() and (status == full_status).all()
+    with pytest.raises(ValueError, match="groups"):
+        imls_project_cells(q, p, n, order, cell_ptr, np.array([0, 500]), everything, groups=np.ones(5, np.int64),
+                           **kw)
+
+
 def test_projection_agrees_with_field_evaluation(rng):
     p = unit_sphere_points(rng, 400)
     surf = IMLSSurface(p, p, sigma=0.25)
@@ -253,7 +284,7 @@ def test_cli_smooth_auto_defaults(tmp_path):
     write_mesh(src, noisy.vertices, noisy.faces)
     proc = run_cli("smooth", src, "-o", tmp_path / "out.ply")
     assert "normals refined" in proc.stderr and "2.5 mean edge lengths" in proc.stderr
-    assert "projection: cells" in proc.stderr  # progress per chunk
+    assert "projection: cell blocks" in proc.stderr  # progress per chunk
 
 
 @pytest.mark.parametrize("content, needle", [

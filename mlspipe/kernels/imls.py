@@ -260,9 +260,15 @@ def _expneg(y):
 
 
 @numba.njit(parallel=True, cache=True, fastmath=True)
-def _imls_project_cells_kernel(queries, points, normals, order, cell_ptr, cand_ptr, cand_idx,
-                               inv_s2, r2max, margin, iters, out, done, status):
+def _imls_project_cells_kernel(queries, points, normals, order, cell_ptr, groups, cand_ptr, cand_idx, centres,
+                               nshell, inv_s2, r2max, margin, iters, out, done, status):
     """Project the queries of each cell, all steps at once, on the cell's candidates (3D).
+
+    Cell ``c`` takes candidate list ``groups[c]``. With ``nshell > 0`` it keeps only
+    those that can be within reach (``sqrt(r2max) + margin``) of one of its queries,
+    sorted into ``nshell`` shells of equal width in squared distance to ``centres[c]``;
+    a query at distance delta from the centre then compacts only the shells that can
+    hold a sample within reach of it (triangle inequality: d <= reach + delta).
 
     ``status``: 0 finished, 1 undefined at some step (kept where it was then),
     2 moved farther than ``margin`` from its start with steps left (needs a new search).
@@ -274,24 +280,57 @@ def _imls_project_cells_kernel(queries, points, normals, order, cell_ptr, cand_p
     reach2 = reach * reach
     margin2 = margin * margin
     c2 = 2.0 * inv_s2
+    slack = 1.0 + 1e-9
     for c in numba.prange(ncell):
-        c0 = cand_ptr[c]
-        nc = cand_ptr[c + 1] - c0
-        # the cell's candidates, contiguous; then, per query, those within reach of it
+        g = groups[c]
+        c0 = cand_ptr[g]
+        ncand = cand_ptr[g + 1] - c0
+        ns = max(nshell, 1)
+        shell = np.zeros(ncand, np.int64)
+        shell_end = np.zeros(ns + 2, np.int64)  # the last slot counts the dropped ones
+        inv_shell = 0.0
+        if nshell > 0:
+            ox = centres[c, 0]
+            oy = centres[c, 1]
+            oz = centres[c, 2]
+            dmax2 = 0.0
+            for k in range(cell_ptr[c], cell_ptr[c + 1]):
+                q = order[k]
+                dmax2 = max(dmax2, (queries[q, 0] - ox) ** 2 + (queries[q, 1] - oy) ** 2 + (queries[q, 2] - oz) ** 2)
+            big2 = (reach + math.sqrt(dmax2)) ** 2 * slack
+            inv_shell = nshell / big2
+            for j in range(ncand):
+                i = cand_idx[c0 + j]
+                d2 = (points[i, 0] - ox) ** 2 + (points[i, 1] - oy) ** 2 + (points[i, 2] - oz) ** 2
+                s = nshell if d2 > big2 else min(int(d2 * inv_shell), nshell - 1)
+                shell[j] = s
+                shell_end[s + 1] += 1
+        else:
+            shell_end[1] = ncand
+        for s in range(ns):
+            shell_end[s + 1] += shell_end[s]
+        nc = shell_end[ns]
+        slot = shell_end[:ns].copy()
+        # the cell's candidates, contiguous and by shell; then, per query, those within reach
         cpx = np.empty(nc)
         cpy = np.empty(nc)
         cpz = np.empty(nc)
         cnx = np.empty(nc)
         cny = np.empty(nc)
         cnz = np.empty(nc)
-        for j in range(nc):
+        for j in range(ncand):
+            s = shell[j]
+            if s >= ns:
+                continue
             i = cand_idx[c0 + j]
-            cpx[j] = points[i, 0]
-            cpy[j] = points[i, 1]
-            cpz[j] = points[i, 2]
-            cnx[j] = normals[i, 0]
-            cny[j] = normals[i, 1]
-            cnz[j] = normals[i, 2]
+            k = slot[s]
+            slot[s] = k + 1
+            cpx[k] = points[i, 0]
+            cpy[k] = points[i, 1]
+            cpz[k] = points[i, 2]
+            cnx[k] = normals[i, 0]
+            cny[k] = normals[i, 1]
+            cnz[k] = normals[i, 2]
         lpx = np.empty(nc)
         lpy = np.empty(nc)
         lpz = np.empty(nc)
@@ -303,8 +342,13 @@ def _imls_project_cells_kernel(queries, points, normals, order, cell_ptr, cand_p
             x0 = queries[q, 0]
             y0 = queries[q, 1]
             z0 = queries[q, 2]
+            nscan = nc
+            if nshell > 0:
+                delta2 = (x0 - centres[c, 0]) ** 2 + (y0 - centres[c, 1]) ** 2 + (z0 - centres[c, 2]) ** 2
+                lim2 = (reach + math.sqrt(delta2)) ** 2 * slack
+                nscan = shell_end[min(int(lim2 * inv_shell), nshell - 1) + 1]
             m = 0
-            for j in range(nc):  # branch-free compaction (a branch here mispredicts half the time)
+            for j in range(nscan):  # branch-free compaction (a branch here mispredicts half the time)
                 tx = x0 - cpx[j]
                 ty = y0 - cpy[j]
                 tz = z0 - cpz[j]
@@ -381,8 +425,9 @@ def _pad_z(a):
 
 def imls_project_cells(queries: FloatArray, points: FloatArray, normals: FloatArray, order: IntArray,
                        cell_ptr: IntArray, cand_ptr: IntArray, cand_idx: IntArray, *, sigma: float,
-                       cutoff: float, margin: float, iterations, out: FloatArray | None = None
-                       ) -> tuple[FloatArray, IntArray, np.ndarray]:
+                       cutoff: float, margin: float, iterations, out: FloatArray | None = None,
+                       groups: IntArray | None = None, centres: FloatArray | None = None,
+                       shells: int = 16) -> tuple[FloatArray, IntArray, np.ndarray]:
     r"""Project queries onto the IMLS zero set, several steps per query in one call.
 
     Each step is :math:`x \leftarrow x - f(x)\,\nabla f(x)` with f, grad f of
@@ -392,8 +437,14 @@ def imls_project_cells(queries: FloatArray, points: FloatArray, normals: FloatAr
 
     Queries are grouped in cells that share one candidate list: the queries of
     cell ``c`` are ``order[cell_ptr[c]:cell_ptr[c + 1]]`` and its candidates are
-    ``cand_idx[cand_ptr[c]:cand_ptr[c + 1]]``, which must contain every sample
-    within ``cutoff * sigma + margin`` of each of its queries' starting points.
+    ``cand_idx[cand_ptr[g]:cand_ptr[g + 1]]`` with ``g = groups[c]`` (default
+    ``g = c``), which must contain every sample within ``cutoff * sigma + margin``
+    of each of its queries' starting points. Several cells may share a list (a
+    list searched around a block of cells); given ``centres``, each cell keeps only
+    the candidates that can be within reach of its queries, sorted into ``shells``
+    shells by distance to its centre, and each query compacts only the shells that
+    can hold a sample within reach of it (the others are farther by the triangle
+    inequality): the same result, fewer candidates touched.
     A query that moves farther than ``margin`` from its start while steps remain
     stops there with status 2 (the caller searches again from there).
 
@@ -413,6 +464,12 @@ def imls_project_cells(queries: FloatArray, points: FloatArray, normals: FloatAr
         Steps per query.
     out : (m, d) float64 ndarray, optional
         Output positions (default: a copy of ``queries``).
+    groups : (ncell,) int64 ndarray, optional
+        Candidate list of each cell (default: its own, ``arange(ncell)``).
+    centres : (ncell, d) float64 ndarray, optional
+        A point in each cell (its centre) to sort its candidates by distance from.
+    shells : int
+        Number of distance shells with ``centres`` (default 16).
 
     Returns
     -------
@@ -429,7 +486,9 @@ def imls_project_cells(queries: FloatArray, points: FloatArray, normals: FloatAr
     if d == 2:  # the 3D kernel with z = 0 everywhere is exactly the 2D computation
         o3, dn, st = imls_project_cells(_pad_z(q), _pad_z(points), _pad_z(normals), order, cell_ptr, cand_ptr,
                                         cand_idx, sigma=sigma, cutoff=cutoff, margin=margin,
-                                        iterations=iterations, out=None if out is None else _pad_z(out))
+                                        iterations=iterations, out=None if out is None else _pad_z(out),
+                                        groups=groups, centres=None if centres is None else _pad_z(centres),
+                                        shells=shells)
         if out is None:
             out = o3[:, :2].copy()
         else:
@@ -440,8 +499,22 @@ def imls_project_cells(queries: FloatArray, points: FloatArray, normals: FloatAr
         out = q.copy()
     done = np.zeros(m, np.int64)
     status = np.zeros(m, np.int8)
+    ncell = len(cell_ptr) - 1
+    groups = np.arange(ncell) if groups is None else np.ascontiguousarray(groups, np.int64)
+    if groups.shape != (ncell,) or (ncell and (groups.min() < 0 or groups.max() >= len(cand_ptr) - 1)):
+        raise ValueError(f"groups must be ({ncell},) indices of the {len(cand_ptr) - 1} candidate lists")
+    if centres is None:
+        nshell, centres = 0, np.zeros((1, 3))
+    else:
+        centres = np.ascontiguousarray(centres, np.float64)
+        if centres.shape != (ncell, 3):
+            raise ValueError(f"centres must be ({ncell}, {d}), got {centres.shape}")
+        nshell = int(shells)
+        if nshell < 1:
+            raise ValueError(f"shells must be >= 1, got {shells}")
     _imls_project_cells_kernel(q, np.ascontiguousarray(points, np.float64), np.ascontiguousarray(normals, np.float64),
                                np.ascontiguousarray(order, np.int64), np.ascontiguousarray(cell_ptr, np.int64),
-                               np.ascontiguousarray(cand_ptr, np.int64), np.ascontiguousarray(cand_idx, np.int64),
+                               groups, np.ascontiguousarray(cand_ptr, np.int64),
+                               np.ascontiguousarray(cand_idx, np.int64), centres, nshell,
                                1.0 / sigma**2, (cutoff * sigma) ** 2, float(margin), iters, out, done, status)
     return out, done, status
