@@ -9,7 +9,8 @@ Compares, on 16 seeded random handles:
   solving q -> p so that the result is directly a backward map);
 * mlspipe: the same per-pixel swap map, the paper's forward map inverted exactly by
   rasterising the deformed grid (per pixel, from scratch), and one update of a
-  precomputed :class:`mlspipe.warp.ImageWarper` on a grid;
+  precomputed :class:`mlspipe.warp.ImageWarper` on a grid (``warper.warp(image, q)``:
+  forward map, exact inverse into reused buffers, cv2.remap);
 * OpenCV's ThinPlateSplineShapeTransformer (estimate + warpImage).
 
 Then the grid-versus-per-pixel map error (mean, p99, max in px) for each grid step.
@@ -155,7 +156,10 @@ def main() -> None:
                 t0 = time.perf_counter()
                 warper = ImageWarper(shape, p, method=method, grid=step)
                 pre_ms = 1e3 * (time.perf_counter() - t0)
-                ms = timed(lambda: remap(*_maps(warper.map(q))), repeat * (3 if step > 1 else 1))
+                # warp(): the library's one-update call (map into the warper's reused buffers,
+                # then the same fixed-point cv2.remap as the other rows; checked equal)
+                assert np.array_equal(warper.warp(img, q), remap(*_maps(warper.map(q))))
+                ms = timed(lambda: warper.warp(img, q), repeat * (15 if step > 1 else 1))
                 how = f"precomputed in {pre_ms:.0f} ms" if warper.precomputed else "not precomputed"
                 add(f"mlspipe {method} exact, ImageWarper grid {step}: update + remap ({how})", n, ms)
         for name, size, ms, _, _ in rows:
