@@ -13,8 +13,9 @@ needs the *backward* map :math:`g` with ``dst(x) = src(g(x))``. Two inversions:
     :math:`f`. Where the deformed grid folds over itself, a pixel covered by several
     triangles takes its source from the first (lowest index, i.e. row-major source
     order) triangle that keeps its orientation, or, if all of them are flipped, the
-    first flipped one; a pixel on a shared edge belongs to exactly one triangle (top-left
-    rule), so coverage counts are exact. Pixels that no triangle covers are filled.
+    first flipped one; a pixel on a shared edge belongs to exactly one triangle (a
+    half-open scanline rule on the edge's canonical crossing), so coverage counts are
+    exact. Pixels that no triangle covers are filled.
 ``swap``
     the common shortcut: solve MLS from :math:`q` to :math:`p` and evaluate it at the
     output pixels (on a grid of step ``grid``, upsampled bilinearly). It interpolates
@@ -263,14 +264,12 @@ __all__.append("mls_transform")
 
 
 @numba.njit(cache=True, error_model="numpy", inline="always")
-def _edge_setup(FXf, FYf, n1, n2, o):
+def _edge(FXf, FYf, n1, n2, o):
     """Edge n1 -> n2 of a triangle of orientation o, in canonical form (lower node index first).
 
-    Returns (x1, y1, dx, dy, sign, tie): the triangle's oriented edge function times o is
-    sign * (dx (py - y1) - dy (px - x1)), computed with the same operations by both
-    triangles that share the edge (so both see the same value, bit for bit); on the
-    edge (value 0) the pixel belongs to the triangle for which sign * tie > 0, the side
-    reached by the perturbation (eps, eps^2) (the top-left rule).
+    Returns (x1, y1, dx, dy, s, ylo, yhi): the triangle's edge function times o is
+    s * (dx (py - y1) - dy (px - x1)), computed with the same operations by both
+    triangles that share the edge, and the edge spans rows ylo <= py < yhi.
     """
     if n1 < n2:
         a = n1
@@ -282,13 +281,25 @@ def _edge_setup(FXf, FYf, n1, n2, o):
         s = -o
     x1 = FXf[a]
     y1 = FYf[a]
-    dx = FXf[b] - x1
-    dy = FYf[b] - y1
-    if dy != 0.0:
-        tie = 1.0 if dy < 0.0 else -1.0
-    else:
-        tie = 1.0 if dx > 0.0 else -1.0
-    return x1, y1, dx, dy, s, s * tie
+    y2 = FYf[b]
+    return x1, y1, FXf[b] - x1, y2 - y1, s, min(y1, y2), max(y1, y2)
+
+
+@numba.njit(cache=True, error_model="numpy", inline="always")
+def _clip_row(lo, hi, py, x1, y1, slope, left, ylo, yhi):
+    """Narrow the row's span [lo, hi] by one edge if the edge is on the row.
+
+    x is the edge's crossing of the row, from its canonical form, so the two triangles
+    that share the edge see the same x: the one it bounds on the left takes px >= x, the
+    other px < x, and every pixel goes to exactly one of them.
+    """
+    if ylo <= py and py < yhi:
+        xe = math.ceil(x1 + (py - y1) * slope)
+        if left:
+            lo = max(lo, xe)
+        else:
+            hi = min(hi, xe - 1)
+    return lo, hi
 
 
 @numba.njit(parallel=True, cache=True, error_model="numpy")
@@ -299,11 +310,9 @@ def _raster_kernel(FXf, FYf, nx, ny, x0, y0, step, row_lo, row_hi, nbands, map_x
         r1 = (band + 1) * H // nbands
         if r1 <= r0:
             continue
-        # each band initialises its own rows (uncovered: -1, no triangle, not flipped)
+        # each band owns its rows: no triangle yet, not flipped (positions: after the raster)
         for r in range(r0, r1):
             for c in range(W):
-                map_x[r, c] = -1.0
-                map_y[r, c] = -1.0
                 count[r, c] = 0
                 flipped[r, c] = False
         for j in range(ny - 1):
@@ -325,57 +334,67 @@ def _raster_kernel(FXf, FYf, nx, ny, x0, y0, step, row_lo, row_hi, nbands, map_x
                     yb = FYf[B]
                     xc = FXf[C]
                     yc = FYf[C]
+                    # rows ymin <= py < ymax (half-open, like the columns below)
                     ylo = max(math.ceil(min(ya, yb, yc)), r0)
-                    yhi = min(math.floor(max(ya, yb, yc)), r1 - 1)
+                    yhi = min(math.ceil(max(ya, yb, yc)) - 1, r1 - 1)
                     if yhi < ylo:
-                        continue
-                    xlo = max(math.ceil(min(xa, xb, xc)), 0)
-                    xhi = min(math.floor(max(xa, xb, xc)), W - 1)
-                    if xhi < xlo:
                         continue
                     area2 = (xb - xa) * (yc - ya) - (yb - ya) * (xc - xa)
                     if area2 == 0.0:
                         continue
                     o = 1.0 if area2 > 0.0 else -1.0
                     tri_flipped = area2 < 0.0
-                    ax1, ay1, adx, ady, asg, atie = _edge_setup(FXf, FYf, A, B, o)
-                    bx1, by1, bdx, bdy, bsg, btie = _edge_setup(FXf, FYf, B, C, o)
-                    cx1, cy1, cdx, cdy, csg, ctie = _edge_setup(FXf, FYf, C, A, o)
+                    ax1, ay1, adx, ady, asg, a_lo, a_hi = _edge(FXf, FYf, A, B, o)
+                    bx1, by1, bdx, bdy, bsg, b_lo, b_hi = _edge(FXf, FYf, B, C, o)
+                    cx1, cy1, cdx, cdy, csg, c_lo, c_hi = _edge(FXf, FYf, C, A, o)
+                    # the inside, s (dx (py - y1) - dy (px - x1)) >= 0, lies at larger px
+                    # (a left boundary) where s dy < 0; horizontal edges are on no row
+                    a_sl = adx / ady if ady != 0.0 else 0.0
+                    b_sl = bdx / bdy if bdy != 0.0 else 0.0
+                    c_sl = cdx / cdy if cdy != 0.0 else 0.0
+                    # the triangle's backward map is affine, source = M (px, py) + K: from the
+                    # barycentric coordinates la (edge BC), lb (edge CA), lc = 1 - la - lb
                     inv_area = 1.0 / abs(area2)
-                    # source positions of A, B, C (cell (i, j); A is its top-left node)
-                    sxa = x0 + step * i
+                    sxa = x0 + step * i  # source positions of A, B, C (A: the cell's top-left node)
                     sya = y0 + step * j
                     sxb = sxa + step
                     syb = sya + step * tri
                     sxc = sxa + step * (1 - tri)
                     syc = sya + step
+                    la_x = -bsg * bdy * inv_area
+                    la_y = bsg * bdx * inv_area
+                    la_0 = bsg * (bdy * bx1 - bdx * by1) * inv_area
+                    lb_x = -csg * cdy * inv_area
+                    lb_y = csg * cdx * inv_area
+                    lb_0 = csg * (cdy * cx1 - cdx * cy1) * inv_area
+                    mxx = la_x * (sxa - sxc) + lb_x * (sxb - sxc)
+                    mxy = la_y * (sxa - sxc) + lb_y * (sxb - sxc)
+                    mx0 = la_0 * (sxa - sxc) + lb_0 * (sxb - sxc) + sxc
+                    myx = la_x * (sya - syc) + lb_x * (syb - syc)
+                    myy = la_y * (sya - syc) + lb_y * (syb - syc)
+                    my0 = la_0 * (sya - syc) + lb_0 * (syb - syc) + syc
                     for py_i in range(int(ylo), int(yhi) + 1):
                         py = float(py_i)
-                        ta = adx * (py - ay1)
-                        tb = bdx * (py - by1)
-                        tc = cdx * (py - cy1)
-                        for px_i in range(int(xlo), int(xhi) + 1):
-                            px = float(px_i)
-                            eab = asg * (ta - ady * (px - ax1))
-                            if not (eab > 0.0 or (eab == 0.0 and atie > 0.0)):
-                                continue
-                            ebc = bsg * (tb - bdy * (px - bx1))
-                            if not (ebc > 0.0 or (ebc == 0.0 and btie > 0.0)):
-                                continue
-                            eca = csg * (tc - cdy * (px - cx1))
-                            if not (eca > 0.0 or (eca == 0.0 and ctie > 0.0)):
-                                continue
+                        lo, hi = _clip_row(0, W - 1, py, ax1, ay1, a_sl, asg * ady < 0.0, a_lo, a_hi)
+                        lo, hi = _clip_row(lo, hi, py, bx1, by1, b_sl, bsg * bdy < 0.0, b_lo, b_hi)
+                        lo, hi = _clip_row(lo, hi, py, cx1, cy1, c_sl, csg * cdy < 0.0, c_lo, c_hi)
+                        rx = mxy * py + mx0
+                        ry = myy * py + my0
+                        for px_i in range(lo, hi + 1):
                             c = count[py_i, px_i]
                             if c == 0 or (flipped[py_i, px_i] and not tri_flipped):
-                                # eab, ebc, eca are o times the oriented edge functions: >= 0 inside
-                                la = ebc * inv_area
-                                lb = eca * inv_area
-                                lc = 1.0 - la - lb
-                                map_x[py_i, px_i] = la * sxa + lb * sxb + lc * sxc
-                                map_y[py_i, px_i] = la * sya + lb * syb + lc * syc
+                                px = float(px_i)
+                                map_x[py_i, px_i] = rx + mxx * px
+                                map_y[py_i, px_i] = ry + myx * px
                                 flipped[py_i, px_i] = tri_flipped
                             if c < 65535:
                                 count[py_i, px_i] = c + 1
+        # pixels no triangle covers: source position -1
+        for r in range(r0, r1):
+            for c in range(W):
+                if count[r, c] == 0:
+                    map_x[r, c] = -1.0
+                    map_y[r, c] = -1.0
 
 
 def exact_inverse(fx: FloatArray, fy: FloatArray, shape: tuple[int, int], *, x0: float, y0: float,
@@ -397,7 +416,7 @@ def exact_inverse(fx: FloatArray, fy: FloatArray, shape: tuple[int, int], *, x0:
         Source position of every covered output pixel (-1 where uncovered).
     count : (H, W) uint16 ndarray
         Number of deformed triangles covering each pixel (0 uncovered, 1 regular, more
-        in fold-overs); exact thanks to the top-left rule.
+        in fold-overs); exact thanks to the half-open scanline rule.
     flipped : (H, W) bool ndarray
         True where the chosen triangle is flipped (det J < 0).
 
