@@ -17,9 +17,12 @@ noise of 0.5% of the bounding-box diagonal (``docs/meshes.md``):
   for a first projection (σ = 2 edge lengths, 5 iterations), whose result's
   normals (diffused at 2 edge lengths) then define f for the real projection;
 * bias correction (on with ``"refined"`` normals): the constant-fit IMLS
-  surface of a curved shape lies outside it by about σ²κ/2. The same offset is
-  estimated by projecting the smoothed mesh onto its own MLS surface and
-  subtracted (``x <- 2x - P(x)``), clipped to 0.25 σ per vertex.
+  surface of a curved shape lies outside it by about σ²H/2 (H the mean curvature),
+  and noisy samples lie s²H outside it themselves (s the noise per axis). The
+  offset is measured by projecting the smoothed mesh onto its own MLS surface at
+  1.6 σ, taken along the normal, scaled back by (1/1.6)², multiplied by
+  1 + 2s²/σ² (s estimated from the projection distances) and subtracted, clipped
+  to 0.25 σ per vertex (:func:`_bias_offset`).
 
 Method registry: :data:`METHODS` maps a name to a projection function with the
 signature of :func:`project_imls`; RIMLS plugs in as ``"rimls"``.
@@ -304,6 +307,8 @@ REFINE_SCALE_EDGES = 3.0
 BIAS_SCALE_EDGES = 2.0
 #: Largest bias correction, in units of sigma.
 BIAS_CLIP_SIGMA = 0.25
+#: The bias offset is measured at this many times sigma and scaled back by the square.
+BIAS_SIGMA_FACTOR = 1.6
 
 
 def auto_parameters(vertices: ArrayLike, faces: ArrayLike) -> AutoParameters:
@@ -413,6 +418,50 @@ def _smooth_rimls(v, f, normals, *, sigma, iterations, normal_mode, cutoff, prog
     return SmoothResult(out, out_n, info)
 
 
+def _bias_offset(points, normals, *, sigma, noise2, reproject):
+    """The correction of the constant-fit IMLS offset at ``points`` (a smoothed surface).
+
+    The IMLS surface at width σ lies about σ²H/2 outside a surface of mean curvature H
+    (``docs/derivations.md`` §4), and the noisy samples themselves lie s²H outside it on
+    average (a sample moved tangentially by t sits κt²/2 above the surface; s² is the noise
+    variance per axis). The offset is measured as ``points - P(points)``, P the projection
+    onto the MLS surface of ``points`` themselves at the wider ``BIAS_SIGMA_FACTOR * sigma``
+    (less noise in the estimate), taken along ``normals``, scaled back to σ by (σ/σ_b)², and
+    multiplied by ``1 + 2 s²/σ²`` for the samples' own offset. The result is clipped to
+    ``BIAS_CLIP_SIGMA * sigma`` per point: the estimate is first order, and where P moves
+    far (thin parts, sheets close to each other) it is not an offset of the surface any more.
+
+    Parameters
+    ----------
+    points, normals : (k, 3) float64 ndarrays
+        The smoothed positions and their unit normals.
+    sigma : float
+        Width of the projection being corrected.
+    noise2 : float
+        Estimated noise variance per axis of the original samples (0 for none).
+    reproject : callable
+        ``reproject(points, normals, sigma)`` projecting ``points`` onto their own MLS surface.
+
+    Returns
+    -------
+    offset : (k, 3) float64 ndarray
+        What to add to ``points`` (zero where P was not defined).
+    gain : float
+        The factor ``1 + 2 s²/σ²`` that was applied.
+    """
+    sigma_b = BIAS_SIGMA_FACTOR * sigma
+    again = reproject(points, normals, sigma_b)
+    fine = again.defined
+    along = np.einsum("ij,ij->i", points[fine] - again.positions[fine], normals[fine]) * (sigma / sigma_b) ** 2
+    gain = 1.0 + 2.0 * noise2 / sigma**2
+    limit = BIAS_CLIP_SIGMA * sigma
+    offset = np.zeros_like(points)
+    offset[fine] = np.clip(gain * along, -limit, limit)[:, None] * normals[fine]
+    log.info("bias correction: offset measured at sigma %.4g, gain %.3f (noise %.4g)", sigma_b, gain,
+             math.sqrt(noise2))
+    return offset, gain
+
+
 def smooth_arrays(vertices: ArrayLike, faces: ArrayLike, normals: ArrayLike | None = None, *,
                   sigma: float | None = None, iterations: int | None = None, normal_mode: str = "auto",
                   normal_scale: float | None = None, bias_correction: bool | None = None,
@@ -505,16 +554,14 @@ def smooth_arrays(vertices: ArrayLike, faces: ArrayLike, normals: ArrayLike | No
         if f.size and e is not None:
             n2 = diffuse_normals(n2, f, scale=min(BIAS_SCALE_EDGES * e, sigma), mean_edge=e, valid=ok2)
         keep = np.flatnonzero(ok2 & np.isin(np.arange(len(v)), queries))
-        log.info("bias correction: projecting the result onto its own MLS surface")
-        again = project(out[keep], n2[keep], out[keep], sigma=sigma, iterations=iterations, **opts)
-        fine = again.defined
-        offset = out[keep[fine]] - again.positions[fine]
-        # the estimate is first order: where P moves far (thin parts, sheets close to each
-        # other) it is not an offset of the surface any more; clip it
-        length = np.linalg.norm(offset, axis=1, keepdims=True)
-        limit = BIAS_CLIP_SIGMA * sigma
-        offset *= np.minimum(1.0, limit / np.maximum(length, 1e-300))
-        out[keep[fine]] += offset
+        # noise variance along the normal: the projection moved each vertex along the normal
+        noise2 = float(np.mean(np.sum((v[queries] - res.positions) ** 2, axis=1))) if queries.size else 0.0
+        offset, gain = _bias_offset(out[keep], n2[keep], sigma=sigma, noise2=noise2,
+                                    reproject=lambda p, n, s: project(p, n, p, sigma=s, iterations=iterations,
+                                                                      **opts))
+        out[keep] += offset
+        info["bias_gain"] = gain
+        info["noise"] = math.sqrt(noise2)
     if info["undefined"]:
         log.info("%d vertices had no sample within %.4g and stayed where they were", info["undefined"],
                  cutoff * sigma)

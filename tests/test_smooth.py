@@ -335,3 +335,23 @@ def test_cli_smooth_exercise_bunny(tmp_path, shared_data):
     e = mean_edge_length(m_in.vertices, m_in.faces)
     assert 0 < np.median(moved) < 0.5 * e  # smoothed, not blown up by the non-unit normals
     assert out.read_text().startswith("NOFF")
+
+
+def test_bias_correction_measures_the_noise_and_centres_the_sphere():
+    # The samples' own offset (s^2 H outside a surface of mean curvature H, for noise s per
+    # axis) is added to the IMLS offset by the gain 1 + 2 s^2 / sigma^2, with s estimated from
+    # the projection distances. On a unit sphere (19,802 vertices, noise 0.5% of the
+    # diagonal = 0.0173 per axis, seeded) the estimate is within 10% of the true s (measured 0.0170 for 0.0173) and the
+    # mean radius error stays below a tenth of the IMLS offset sigma^2 / (2R) that the
+    # correction removes (measured: gain 1.10, mean radius - 1 = +2e-5; +0.0031 without).
+    (noisy, clean) = noisy_primitive("sphere", resolution=100, noise=0.005, seed=1)
+    res = smooth_arrays(noisy.vertices, noisy.faces)
+    s = 0.005 * np.sqrt(12.0)  # the bbox diagonal of the unit sphere is 2 sqrt(3)
+    sigma = res.info["sigma"]
+    assert abs(res.info["noise"] / s - 1) < 0.1
+    assert abs(res.info["bias_gain"] - (1 + 2 * res.info["noise"] ** 2 / sigma**2)) < 1e-12
+    mean_offset = np.mean(np.linalg.norm(res.vertices, axis=1) - 1)
+    assert abs(mean_offset) < 0.1 * sigma**2 / 2
+    # without the correction the vertices sit outside by about that offset
+    plain = smooth_arrays(noisy.vertices, noisy.faces, bias_correction=False)
+    assert np.mean(np.linalg.norm(plain.vertices, axis=1) - 1) > 0.5 * sigma**2 / 2
