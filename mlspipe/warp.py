@@ -302,9 +302,37 @@ def _clip_row(lo, hi, py, x1, y1, slope, left, ylo, yhi):
     return lo, hi
 
 
+#: OpenCV's fixed-point maps: positions in 1/32 px (INTER_BITS = 5)
+_INTER_BITS = 5
+_INTER_TAB = 1 << _INTER_BITS
+_ROUND = 6755399441055744.0  # 1.5 * 2**52: adding and removing it rounds half to even
+
+
+@numba.njit(cache=True, error_model="numpy", inline="always")
+def _store_float(map_a, map_b, r, c, x, y):
+    """Float32 maps: map_a = x, map_b = y."""
+    map_a[r, c] = x
+    map_b[r, c] = y
+
+
+@numba.njit(cache=True, error_model="numpy", inline="always")
+def _store_fixed(map_a, map_b, r, c, x, y):
+    """OpenCV's fixed-point pair, as ``cv2.convertMaps(x, y, CV_16SC2)`` makes it from float32.
+
+    ``map_a`` is the (H, 2 W) int16 view of the (H, W, 2) integer positions, ``map_b`` the
+    (H, W) uint16 interpolation-table index. The float32 value times 32 (exact) is rounded
+    half to even like cvRound, then split into integer part and fraction.
+    """
+    ix = int((np.float64(np.float32(x)) * _INTER_TAB + _ROUND) - _ROUND)
+    iy = int((np.float64(np.float32(y)) * _INTER_TAB + _ROUND) - _ROUND)
+    map_a[r, 2 * c] = min(max(ix >> _INTER_BITS, -32768), 32767)
+    map_a[r, 2 * c + 1] = min(max(iy >> _INTER_BITS, -32768), 32767)
+    map_b[r, c] = (iy & (_INTER_TAB - 1)) * _INTER_TAB + (ix & (_INTER_TAB - 1))
+
+
 @numba.njit(parallel=True, cache=True, error_model="numpy")
-def _raster_kernel(FXf, FYf, nx, ny, x0, y0, step, row_lo, row_hi, nbands, map_x, map_y, count, flipped):
-    H, W = map_x.shape
+def _raster_kernel(FXf, FYf, nx, ny, x0, y0, step, row_lo, row_hi, nbands, store, map_a, map_b, count, flipped):
+    H, W = count.shape
     for band in numba.prange(nbands):
         r0 = band * H // nbands
         r1 = (band + 1) * H // nbands
@@ -384,8 +412,7 @@ def _raster_kernel(FXf, FYf, nx, ny, x0, y0, step, row_lo, row_hi, nbands, map_x
                             c = count[py_i, px_i]
                             if c == 0 or (flipped[py_i, px_i] and not tri_flipped):
                                 px = float(px_i)
-                                map_x[py_i, px_i] = rx + mxx * px
-                                map_y[py_i, px_i] = ry + myx * px
+                                store(map_a, map_b, py_i, px_i, rx + mxx * px, ry + myx * px)
                                 flipped[py_i, px_i] = tri_flipped
                             if c < 65535:
                                 count[py_i, px_i] = c + 1
@@ -393,12 +420,12 @@ def _raster_kernel(FXf, FYf, nx, ny, x0, y0, step, row_lo, row_hi, nbands, map_x
         for r in range(r0, r1):
             for c in range(W):
                 if count[r, c] == 0:
-                    map_x[r, c] = -1.0
-                    map_y[r, c] = -1.0
+                    store(map_a, map_b, r, c, -1.0, -1.0)
 
 
 def exact_inverse(fx: FloatArray, fy: FloatArray, shape: tuple[int, int], *, x0: float, y0: float,
-                  step: float, out: tuple | None = None) -> tuple[FloatArray, FloatArray, np.ndarray, BoolArray]:
+                  step: float, fixed: bool = False, out: tuple | None = None
+                  ) -> tuple[np.ndarray, np.ndarray, np.ndarray, BoolArray]:
     """Invert a forward map sampled on a regular grid by rasterising its deformed triangles.
 
     Parameters
@@ -413,7 +440,10 @@ def exact_inverse(fx: FloatArray, fy: FloatArray, shape: tuple[int, int], *, x0:
     Returns
     -------
     map_x, map_y : (H, W) float32 ndarray
-        Source position of every covered output pixel (-1 where uncovered).
+        Source position of every covered output pixel (-1 where uncovered). With
+        ``fixed=True`` instead OpenCV's fixed-point pair: (H, W, 2) int16 integer
+        positions and (H, W) uint16 interpolation-table indices, equal to
+        ``cv2.convertMaps(map_x, map_y, cv2.CV_16SC2)`` of the float maps.
     count : (H, W) uint16 ndarray
         Number of deformed triangles covering each pixel (0 uncovered, 1 regular, more
         in fold-overs); exact thanks to the half-open scanline rule.
@@ -422,9 +452,12 @@ def exact_inverse(fx: FloatArray, fy: FloatArray, shape: tuple[int, int], *, x0:
 
     Other parameters
     ----------------
+    fixed : bool, optional
+        Write the fixed-point maps (1/32 px) that ``cv2.remap`` uses for bilinear
+        interpolation of 8-bit images anyway: the conversion pass is saved.
     out : tuple of 4 ndarrays, optional
-        ``(map_x, map_y, count, flipped)`` of the shapes and dtypes above, overwritten
-        and returned (for repeated updates without new allocations).
+        The four arrays returned, of the shapes and dtypes above, overwritten and
+        returned (for repeated updates without new allocations).
     """
     fx = np.ascontiguousarray(fx, np.float64)
     fy = np.ascontiguousarray(fy, np.float64)
@@ -436,17 +469,23 @@ def exact_inverse(fx: FloatArray, fy: FloatArray, shape: tuple[int, int], *, x0:
     ny, nx = fx.shape
     lo = np.minimum(fy[:-1].min(axis=1), fy[1:].min(axis=1))
     hi = np.maximum(fy[:-1].max(axis=1), fy[1:].max(axis=1))
+    layout = _map_layout(H, W, fixed)
     if out is None:
-        out = (np.empty((H, W), np.float32), np.empty((H, W), np.float32), np.empty((H, W), np.uint16),
-               np.empty((H, W), np.bool_))
-    map_x, map_y, count, flipped = out
-    for arr, dtype in zip(out, (np.float32, np.float32, np.uint16, np.bool_)):
-        if arr.shape != (H, W) or arr.dtype != dtype or not arr.flags.c_contiguous:
-            raise ValueError(f"out: arrays must be C-contiguous ({H}, {W}) float32, float32, uint16, bool")
+        out = tuple(np.empty(s, d) for s, d in layout)
+    if len(out) != 4 or any(a.shape != s or a.dtype != d or not a.flags.c_contiguous
+                            for a, (s, d) in zip(out, layout)):
+        raise ValueError("out: 4 C-contiguous arrays of " + ", ".join(f"{s} {np.dtype(d).name}" for s, d in layout))
+    map_a, map_b, count, flipped = out
     nbands = max(1, min(H, 4 * numba.get_num_threads()))
     _raster_kernel(fx.ravel(), fy.ravel(), nx, ny, float(x0), float(y0), float(step), lo, hi, nbands,
-                   map_x, map_y, count, flipped)
-    return map_x, map_y, count, flipped
+                   _store_fixed if fixed else _store_float, map_a.reshape(H, -1), map_b, count, flipped)
+    return map_a, map_b, count, flipped
+
+
+def _map_layout(H: int, W: int, fixed: bool) -> tuple:
+    """Shapes and dtypes of :func:`exact_inverse`'s four outputs."""
+    maps = (((H, W, 2), np.int16), ((H, W), np.uint16)) if fixed else (((H, W), np.float32), ((H, W), np.float32))
+    return maps + (((H, W), np.uint16), ((H, W), np.bool_))
 
 
 # --- swap: bilinear upsampling of a grid map -----------------------------------------------------
@@ -508,12 +547,18 @@ class BackwardMap:
         Deformed triangles covering each pixel (``exact``); 1 everywhere for ``swap``.
     flipped : (H, W) bool ndarray
         True where the pixel's source triangle is flipped (``exact``).
+    fixed : tuple of 2 ndarrays, optional
+        OpenCV's fixed-point form of the map, ``(H, W, 2)`` int16 and ``(H, W)`` uint16,
+        equal to ``cv2.convertMaps(map_x, map_y, cv2.CV_16SC2)``: what ``cv2.remap`` uses
+        for bilinear interpolation of 8-bit images. :meth:`ImageWarper.warp` makes only
+        this form when that is what the remap needs (``map_x`` and ``map_y`` are then None).
     """
 
-    map_x: np.ndarray
-    map_y: np.ndarray
+    map_x: np.ndarray | None
+    map_y: np.ndarray | None
     count: np.ndarray
     flipped: np.ndarray
+    fixed: tuple[np.ndarray, np.ndarray] | None = None
 
     @property
     def covered(self) -> BoolArray:
@@ -631,14 +676,16 @@ class ImageWarper:
         """
         return self._map(target, target_segments, out=None)
 
-    def _map(self, target, target_segments, *, out):
+    def _map(self, target, target_segments, *, out, fixed=False):
         q, t = self._targets(target, target_segments)
         H, W = self.shape
         if self.inverse == "exact":
             f = self._forward_map(q, t)
-            mx, my, count, flipped = exact_inverse(f[..., 0], f[..., 1], self.shape, x0=self.x[0], y0=self.y[0],
-                                                   step=self.step, out=out)
-            return BackwardMap(mx, my, count, flipped)
+            ma, mb, count, flipped = exact_inverse(f[..., 0], f[..., 1], self.shape, x0=self.x[0], y0=self.y[0],
+                                                   step=self.step, fixed=fixed, out=out)
+            if fixed:
+                return BackwardMap(None, None, count, flipped, fixed=(ma, mb))
+            return BackwardMap(ma, mb, count, flipped)
         # swap: the MLS map from q to p, at the output nodes
         check_handles(q, self.source, segments=t if t is not None else None,
                       target_segments=self.segments if len(self.segments) else None, method=self.method)
@@ -658,12 +705,15 @@ class ImageWarper:
         image = np.asarray(image)
         if image.shape[:2] != self.shape:
             raise ValueError(f"image has size {image.shape[:2]}, the warper was built for {self.shape}")
-        # the map is used at once and not returned: reuse this warper's buffers
-        if self.inverse == "exact" and self._buffers is None:
-            H, W = self.shape
-            self._buffers = (np.empty((H, W), np.float32), np.empty((H, W), np.float32),
-                             np.empty((H, W), np.uint16), np.empty((H, W), np.bool_))
-        bmap = self._map(target, target_segments, out=self._buffers if self.inverse == "exact" else None)
+        if self.inverse != "exact":
+            return remap(image, self._map(target, target_segments, out=None), interpolation=interpolation,
+                         border=border, fill=fill)
+        # the map is used at once and not returned: this warper's buffers are reused, and
+        # the map is made directly in the fixed-point form when that is what the remap uses
+        fixed = _remaps_fixed_point(image, interpolation, fill)
+        if self._buffers is None or self._buffers[0] != fixed:
+            self._buffers = (fixed, tuple(np.empty(s, d) for s, d in _map_layout(*self.shape, fixed)))
+        bmap = self._map(target, target_segments, out=self._buffers[1], fixed=fixed)
         return remap(image, bmap, interpolation=interpolation, border=border, fill=fill)
 
 
@@ -731,6 +781,15 @@ def _cv_flags(cv2, interpolation: str, border: str) -> tuple[int, int]:
     return interp[interpolation], borders[border]
 
 
+def _remaps_fixed_point(image: np.ndarray, interpolation: str, fill) -> bool:
+    """Whether :func:`remap` hands ``cv2.remap`` fixed-point maps for this image and options."""
+    channels = 1 if image.ndim == 2 else image.shape[2]
+    if interpolation != "linear" or image.dtype != np.uint8 or channels not in (1, 3):
+        return False
+    colour = parse_fill(fill, channels)
+    return colour is not None and len(colour) != 4  # else an alpha channel is added
+
+
 def remap(image: np.ndarray, bmap: BackwardMap, *, interpolation: str = "linear", border: str = "constant",
           fill=None) -> np.ndarray:
     """Apply a backward map with ``cv2.remap``.
@@ -766,7 +825,10 @@ def remap(image: np.ndarray, bmap: BackwardMap, *, interpolation: str = "linear"
         raise ValueError(f"image must be uint8, uint16 or float32, got {image.dtype}")
     if max(image.shape[:2]) >= _MAX_SIDE:
         raise ValueError(f"image: OpenCV's remap needs sides below {_MAX_SIDE}, got {image.shape[:2]}")
-    if bmap.map_x.shape != bmap.map_y.shape or bmap.map_x.ndim != 2:
+    if bmap.map_x is None:
+        if bmap.fixed is None or bmap.fixed[0].shape[:2] != bmap.fixed[1].shape or bmap.fixed[1].ndim != 2:
+            raise ValueError("bmap: without map_x and map_y, fixed must be an (H, W, 2) and an (H, W) array")
+    elif bmap.map_x.shape != bmap.map_y.shape or bmap.map_x.ndim != 2:
         raise ValueError("bmap: map_x and map_y must be equal (H, W) arrays")
     flag, bmode = _cv_flags(cv2, interpolation, border)
     squeeze = image.ndim == 2
@@ -787,8 +849,10 @@ def remap(image: np.ndarray, bmap: BackwardMap, *, interpolation: str = "linear"
     if flag == cv2.INTER_LINEAR and img.dtype == np.uint8 and channels != 4:
         # OpenCV's remap turns float maps into fixed point (1/32 px) tile by tile anyway;
         # converting once up front gives the same pixels, faster (not offered for every
-        # depth and interpolation, hence only here)
-        mx, my = cv2.convertMaps(mx, my, cv2.CV_16SC2)
+        # depth and interpolation, hence only here; _remaps_fixed_point says when)
+        mx, my = bmap.fixed if bmap.fixed is not None else cv2.convertMaps(mx, my, cv2.CV_16SC2)
+    elif mx is None:  # only the fixed-point form was made: its float values (1/32 px)
+        mx, my = cv2.convertMaps(bmap.fixed[0], bmap.fixed[1], cv2.CV_32FC1)
     # Uncovered pixels hold the map value -1: with a constant border OpenCV reads them as
     # the border colour (the fill) already, for every interpolation (at an integer
     # position all weight is on that pixel); other borders need the explicit pass.

@@ -190,6 +190,55 @@ def test_fold_overs_are_resolved_deterministically(rng):
     np.testing.assert_allclose(my[covered], ry[covered], atol=1e-4)
 
 
+def test_fixed_point_maps_equal_opencvs_conversion(rng):
+    """exact_inverse(fixed=True) writes what cv2.convertMaps(CV_16SC2) makes of the float maps,
+    including values at the 1/64 px half-steps (rounded half to even, like cvRound) and
+    negative ones (uncovered pixels, sources left of or above the image)."""
+    import cv2
+
+    for trial in range(6):
+        step = int(rng.integers(1, 6))
+        x = np.arange(-2 * step, 40 + 2 * step, step, dtype=float)
+        X, Y = np.meshgrid(x, x)
+        fx = X + rng.normal(0, 0.3 * step, X.shape)
+        fy = Y + rng.normal(0, 0.3 * step, Y.shape)
+        if trial % 2:  # node positions and source grid on 1/64 px: many exact half-steps of 1/32
+            fx, fy = np.round(fx), np.round(fy)
+            x0 = -2 * step + 1 / 64
+        else:
+            x0 = -2 * step - 0.37
+        mx, my, count, flipped = exact_inverse(fx, fy, (37, 61), x0=x0, y0=x0, step=step)
+        xy, frac, count2, flipped2 = exact_inverse(fx, fy, (37, 61), x0=x0, y0=x0, step=step, fixed=True)
+        ref_xy, ref_frac = cv2.convertMaps(mx, my, cv2.CV_16SC2)
+        assert (count == 0).any() and (mx < 0).any()
+        np.testing.assert_array_equal(xy, ref_xy)
+        np.testing.assert_array_equal(frac, ref_frac)
+        np.testing.assert_array_equal(count, count2)
+        np.testing.assert_array_equal(flipped, flipped2)
+
+
+@pytest.mark.parametrize("kind", ["rgb", "grey", "rgba", "transparent", "cubic", "uint16"])
+def test_warp_equals_remap_of_the_map(image, handles16, kind):
+    """warp() (fixed-point maps where the remap uses them, reused buffers) gives the pixels of
+    remap(image, map(q)), for every kind of image and option, update after update."""
+    p, q = handles16
+    img, opts = image, {}
+    if kind == "grey":
+        img = image[..., 0].copy()
+    elif kind == "rgba":
+        img = np.dstack([image, np.full(image.shape[:2], 200, np.uint8)])
+    elif kind == "transparent":
+        opts = dict(fill="transparent")
+    elif kind == "cubic":
+        opts = dict(interpolation="cubic", border="replicate")
+    elif kind == "uint16":
+        img = image.astype(np.uint16) * 257
+    warper = ImageWarper(img.shape, p, method="rigid", grid=5)
+    for target in (q, p, q + 1.5):
+        want = remap(img, warper.map(target), **opts)
+        np.testing.assert_array_equal(warper.warp(img, target, **opts), want)
+
+
 def test_handles_outside_the_image(image, rng):
     h, w = image.shape[:2]
     p = np.array([[-40.0, -30.0], [w + 50.0, -20.0], [w + 30.0, h + 60.0], [-25.0, h + 10.0], [w / 2, h / 2]])
