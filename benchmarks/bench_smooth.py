@@ -92,7 +92,8 @@ def quality() -> None:
 
     rows = [["input (noisy)", f"{err(noisy):.5f}", ""]]
     e = mesh_scale(noisy, f)
-    ours = [("ours: mlspipe smooth defaults (σ 2.5 e, 8 it, refined normals, bias correction)", {}),
+    ours = [("ours: mlspipe smooth defaults (σ 2.5 e, 8 it, refined normals, bias correction at 1.6 σ with the "
+             "noise gain)", {}),
             ("ours: defaults without bias correction", dict(bias_correction=False)),
             ("ours: σ 2 e, 5 it, smoothed normals (4 e)", dict(sigma=2 * e, iterations=5, normal_mode="smoothed")),
             ("ours: σ 2 e, 5 it, face normals", dict(sigma=2 * e, iterations=5, normal_mode="faces")),

@@ -99,7 +99,9 @@ def _cells(points: FloatArray, size: float, *, group: int = 2) -> _Cells:
         key = np.ravel_multi_index(gijk.T, tuple(int(s) for s in span)) * group ** points.shape[1] + sub
     else:  # pragma: no cover - astronomically many cells
         key = np.unique(np.c_[gijk, ijk], axis=0, return_inverse=True)[1].ravel()
-    order = np.argsort(key, kind="stable")
+    # any order within a cell will do (each query moves independently): numpy's default
+    # sort of int64 keys is several times faster than a stable one
+    order = np.argsort(key)
     sk = key[order]
     starts = np.flatnonzero(np.r_[True, sk[1:] != sk[:-1]])
     first = order[starts]
