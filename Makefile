@@ -17,6 +17,7 @@ test: setup
 
 lint: setup
 	$(VENV)/bin/snakemake --lint
+	$(VENV)/bin/python -m pyflakes mlspipe tests benchmarks
 
 report: run
 	$(SMK) --report report.html
