@@ -18,8 +18,8 @@ Pitfalls handled here (``../shared/reference/mls-math.md`` §3, PyMeshLab 2025.7
   for one) it may hold anything, and MeshLab then stops early: up to 7x faster, with
   points up to 5e-5 bounding-box diagonals away. ``projection_accuracy=0`` makes the
   threshold exactly 0 whatever that memory holds: every point then takes all
-  ``max_projection_iters`` steps, reproducibly (the reference used by the RIMLS tests
-  and benchmark).
+  ``max_projection_iters`` steps, reproducibly. It is this wrapper's default, so the
+  comparison tables of the workflow and every benchmark see the same MeshLab.
 """
 
 from __future__ import annotations
@@ -55,7 +55,7 @@ def _checked(what: str, result, given: FloatArray, min_moved: int) -> FloatArray
 def meshlab_mls_projection(points: ArrayLike, normals: ArrayLike, queries: ArrayLike | None = None, *,
                            method: str = "rimls", filter_scale: float = 2.0, sigma_n: float = 0.75,
                            max_refitting_iters: int = 3, max_projection_iters: int = 15,
-                           projection_accuracy: float = 1e-4, spherical_parameter: float = 1.0,
+                           projection_accuracy: float = 0.0, spherical_parameter: float = 1.0,
                            accurate_normal: bool = True, min_moved: int = 1) -> FloatArray:
     """Project points onto MeshLab's MLS surface of oriented samples (RIMLS or APSS).
 
@@ -80,7 +80,9 @@ def meshlab_mls_projection(points: ArrayLike, normals: ArrayLike, queries: Array
         in PyMeshLab 2025.7, so this many steps are always made.
     projection_accuracy : float
         Passed through; MeshLab multiplies it by an uninitialised spacing (see the
-        module notes), so only 0 has a defined effect: always ``max_projection_iters`` steps.
+        module notes), so only 0 has a defined effect: always ``max_projection_iters``
+        steps. Default 0 (MeshLab's own default, 1e-4, makes results and timings depend
+        on what the process's heap held before).
     spherical_parameter, accurate_normal
         APSS options, passed through.
     min_moved : int
