@@ -367,6 +367,9 @@ def _raster_kernel(FXf, FYf, nx, ny, x0, y0, step, row_lo, row_hi, nbands, store
                     yhi = min(math.ceil(max(ya, yb, yc)) - 1, r1 - 1)
                     if yhi < ylo:
                         continue
+                    # and no pixel column (most triangles of a per-pixel grid hold no pixel centre)
+                    if max(math.ceil(min(xa, xb, xc)), 0) > min(math.floor(max(xa, xb, xc)), W - 1):
+                        continue
                     area2 = (xb - xa) * (yc - ya) - (yb - ya) * (xc - xa)
                     if area2 == 0.0:
                         continue
@@ -380,32 +383,38 @@ def _raster_kernel(FXf, FYf, nx, ny, x0, y0, step, row_lo, row_hi, nbands, store
                     a_sl = adx / ady if ady != 0.0 else 0.0
                     b_sl = bdx / bdy if bdy != 0.0 else 0.0
                     c_sl = cdx / cdy if cdy != 0.0 else 0.0
-                    # the triangle's backward map is affine, source = M (px, py) + K: from the
-                    # barycentric coordinates la (edge BC), lb (edge CA), lc = 1 - la - lb
-                    inv_area = 1.0 / abs(area2)
-                    sxa = x0 + step * i  # source positions of A, B, C (A: the cell's top-left node)
-                    sya = y0 + step * j
-                    sxb = sxa + step
-                    syb = sya + step * tri
-                    sxc = sxa + step * (1 - tri)
-                    syc = sya + step
-                    la_x = -bsg * bdy * inv_area
-                    la_y = bsg * bdx * inv_area
-                    la_0 = bsg * (bdy * bx1 - bdx * by1) * inv_area
-                    lb_x = -csg * cdy * inv_area
-                    lb_y = csg * cdx * inv_area
-                    lb_0 = csg * (cdy * cx1 - cdx * cy1) * inv_area
-                    mxx = la_x * (sxa - sxc) + lb_x * (sxb - sxc)
-                    mxy = la_y * (sxa - sxc) + lb_y * (sxb - sxc)
-                    mx0 = la_0 * (sxa - sxc) + lb_0 * (sxb - sxc) + sxc
-                    myx = la_x * (sya - syc) + lb_x * (syb - syc)
-                    myy = la_y * (sya - syc) + lb_y * (syb - syc)
-                    my0 = la_0 * (sya - syc) + lb_0 * (syb - syc) + syc
+                    ready = False  # the affine map, set up at the first row with pixels
+                    mxx = mxy = mx0 = myx = myy = my0 = 0.0
                     for py_i in range(int(ylo), int(yhi) + 1):
                         py = float(py_i)
                         lo, hi = _clip_row(0, W - 1, py, ax1, ay1, a_sl, asg * ady < 0.0, a_lo, a_hi)
                         lo, hi = _clip_row(lo, hi, py, bx1, by1, b_sl, bsg * bdy < 0.0, b_lo, b_hi)
                         lo, hi = _clip_row(lo, hi, py, cx1, cy1, c_sl, csg * cdy < 0.0, c_lo, c_hi)
+                        if hi < lo:
+                            continue
+                        if not ready:
+                            # the triangle's backward map is affine, source = M (px, py) + K: from the
+                            # barycentric coordinates la (edge BC), lb (edge CA), lc = 1 - la - lb
+                            inv_area = 1.0 / abs(area2)
+                            sxa = x0 + step * i  # source positions of A, B, C (A: the cell's top-left node)
+                            sya = y0 + step * j
+                            sxb = sxa + step
+                            syb = sya + step * tri
+                            sxc = sxa + step * (1 - tri)
+                            syc = sya + step
+                            la_x = -bsg * bdy * inv_area
+                            la_y = bsg * bdx * inv_area
+                            la_0 = bsg * (bdy * bx1 - bdx * by1) * inv_area
+                            lb_x = -csg * cdy * inv_area
+                            lb_y = csg * cdx * inv_area
+                            lb_0 = csg * (cdy * cx1 - cdx * cy1) * inv_area
+                            mxx = la_x * (sxa - sxc) + lb_x * (sxb - sxc)
+                            mxy = la_y * (sxa - sxc) + lb_y * (sxb - sxc)
+                            mx0 = la_0 * (sxa - sxc) + lb_0 * (sxb - sxc) + sxc
+                            myx = la_x * (sya - syc) + lb_x * (syb - syc)
+                            myy = la_y * (sya - syc) + lb_y * (syb - syc)
+                            my0 = la_0 * (sya - syc) + lb_0 * (syb - syc) + syc
+                            ready = True
                         rx = mxy * py + mx0
                         ry = myy * py + my0
                         for px_i in range(lo, hi + 1):
