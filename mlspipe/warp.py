@@ -267,9 +267,10 @@ __all__.append("mls_transform")
 def _edge(FXf, FYf, n1, n2, o):
     """Edge n1 -> n2 of a triangle of orientation o, in canonical form (lower node index first).
 
-    Returns (x1, y1, dx, dy, s, ylo, yhi): the triangle's edge function times o is
+    Returns (x1, y1, dx, dy, s, ylo, yhi, xtop): the triangle's edge function times o is
     s * (dx (py - y1) - dy (px - x1)), computed with the same operations by both
-    triangles that share the edge, and the edge spans rows ylo <= py < yhi.
+    triangles that share the edge; the edge spans rows ylo <= py < yhi, and xtop is the x
+    of its upper end (the one at ylo).
     """
     if n1 < n2:
         a = n1
@@ -281,20 +282,25 @@ def _edge(FXf, FYf, n1, n2, o):
         s = -o
     x1 = FXf[a]
     y1 = FYf[a]
+    x2 = FXf[b]
     y2 = FYf[b]
-    return x1, y1, FXf[b] - x1, y2 - y1, s, min(y1, y2), max(y1, y2)
+    return x1, y1, x2 - x1, y2 - y1, s, min(y1, y2), max(y1, y2), x1 if y1 <= y2 else x2
 
 
 @numba.njit(cache=True, error_model="numpy", inline="always")
-def _clip_row(lo, hi, py, x1, y1, slope, left, ylo, yhi):
+def _clip_row(lo, hi, py, x1, y1, slope, left, ylo, yhi, xtop, W):
     """Narrow the row's span [lo, hi] by one edge if the edge is on the row.
 
     x is the edge's crossing of the row, from its canonical form, so the two triangles
     that share the edge see the same x: the one it bounds on the left takes px >= x, the
-    other px < x, and every pixel goes to exactly one of them.
+    other px < x, and every pixel goes to exactly one of them. On the row of the edge's
+    upper end (rows are half-open, so the only node an active edge can have on the row)
+    x is that node's own x, so that all the edges leaving a node cross its row at the
+    same x. Clamped to [-1, W] before rounding (finite but huge coordinates).
     """
     if ylo <= py and py < yhi:
-        xe = math.ceil(x1 + (py - y1) * slope)
+        xc = xtop if py == ylo else x1 + (py - y1) * slope
+        xe = math.ceil(min(max(xc, -1.0), float(W)))
         if left:
             lo = max(lo, xe)
         else:
@@ -363,21 +369,24 @@ def _raster_kernel(FXf, FYf, nx, ny, x0, y0, step, row_lo, row_hi, nbands, store
                     xc = FXf[C]
                     yc = FYf[C]
                     # rows ymin <= py < ymax (half-open, like the columns below)
-                    ylo = max(math.ceil(min(ya, yb, yc)), r0)
-                    yhi = min(math.ceil(max(ya, yb, yc)) - 1, r1 - 1)
+                    # (clamped before rounding: finite but huge coordinates must not overflow)
+                    ylo = max(math.ceil(max(min(ya, yb, yc), r0 - 1.0)), r0)
+                    yhi = min(math.ceil(min(max(ya, yb, yc), float(r1))) - 1, r1 - 1)
                     if yhi < ylo:
                         continue
                     # and no pixel column (most triangles of a per-pixel grid hold no pixel centre)
-                    if max(math.ceil(min(xa, xb, xc)), 0) > min(math.floor(max(xa, xb, xc)), W - 1):
+                    if (math.ceil(max(min(xa, xb, xc), -1.0)) > W - 1
+                            or math.floor(min(max(xa, xb, xc), float(W))) < 0
+                            or math.ceil(max(min(xa, xb, xc), -1.0)) > math.floor(min(max(xa, xb, xc), float(W)))):
                         continue
                     area2 = (xb - xa) * (yc - ya) - (yb - ya) * (xc - xa)
                     if area2 == 0.0:
                         continue
                     o = 1.0 if area2 > 0.0 else -1.0
                     tri_flipped = area2 < 0.0
-                    ax1, ay1, adx, ady, asg, a_lo, a_hi = _edge(FXf, FYf, A, B, o)
-                    bx1, by1, bdx, bdy, bsg, b_lo, b_hi = _edge(FXf, FYf, B, C, o)
-                    cx1, cy1, cdx, cdy, csg, c_lo, c_hi = _edge(FXf, FYf, C, A, o)
+                    ax1, ay1, adx, ady, asg, a_lo, a_hi, a_top = _edge(FXf, FYf, A, B, o)
+                    bx1, by1, bdx, bdy, bsg, b_lo, b_hi, b_top = _edge(FXf, FYf, B, C, o)
+                    cx1, cy1, cdx, cdy, csg, c_lo, c_hi, c_top = _edge(FXf, FYf, C, A, o)
                     # the inside, s (dx (py - y1) - dy (px - x1)) >= 0, lies at larger px
                     # (a left boundary) where s dy < 0; horizontal edges are on no row
                     a_sl = adx / ady if ady != 0.0 else 0.0
@@ -387,9 +396,9 @@ def _raster_kernel(FXf, FYf, nx, ny, x0, y0, step, row_lo, row_hi, nbands, store
                     mxx = mxy = mx0 = myx = myy = my0 = 0.0
                     for py_i in range(int(ylo), int(yhi) + 1):
                         py = float(py_i)
-                        lo, hi = _clip_row(0, W - 1, py, ax1, ay1, a_sl, asg * ady < 0.0, a_lo, a_hi)
-                        lo, hi = _clip_row(lo, hi, py, bx1, by1, b_sl, bsg * bdy < 0.0, b_lo, b_hi)
-                        lo, hi = _clip_row(lo, hi, py, cx1, cy1, c_sl, csg * cdy < 0.0, c_lo, c_hi)
+                        lo, hi = _clip_row(0, W - 1, py, ax1, ay1, a_sl, asg * ady < 0.0, a_lo, a_hi, a_top, W)
+                        lo, hi = _clip_row(lo, hi, py, bx1, by1, b_sl, bsg * bdy < 0.0, b_lo, b_hi, b_top, W)
+                        lo, hi = _clip_row(lo, hi, py, cx1, cy1, c_sl, csg * cdy < 0.0, c_lo, c_hi, c_top, W)
                         if hi < lo:
                             continue
                         if not ready:

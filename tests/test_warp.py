@@ -128,6 +128,46 @@ def test_every_pixel_covered_once_by_a_regular_tiling(step):
         assert (flipped[inside] == mirror).all()
 
 
+def _orientations(fx, fy):
+    """Signed doubled areas of the rasteriser's two triangles per cell (n00, n01, n11), (n00, n11, n10)."""
+    a = np.stack([fx[:-1, :-1], fy[:-1, :-1]], -1)
+    b = np.stack([fx[:-1, 1:], fy[:-1, 1:]], -1)
+    c = np.stack([fx[1:, :-1], fy[1:, :-1]], -1)
+    d = np.stack([fx[1:, 1:], fy[1:, 1:]], -1)
+
+    def cross(p, q, r):
+        return (q[..., 0] - p[..., 0]) * (r[..., 1] - p[..., 1]) - (q[..., 1] - p[..., 1]) * (r[..., 0] - p[..., 0])
+
+    return np.concatenate([cross(a, b, d).ravel(), cross(a, d, c).ravel()])
+
+
+def test_nodes_on_pixel_centres_are_covered_once(rng):
+    """A node exactly on a pixel centre, the lower end of an edge whose crossing of its own row
+    rounds off the node (here -16 + (490 - 512) * (100 / -22) = 84.00000000000001): every edge
+    leaving the node must cross that row at the node's x, or two triangles take the pixel."""
+    fx = np.array([[1.0, 74.0, 170.0], [-16.0, 84.0, 143.0]])
+    fy = np.array([[427.0, 447.0, 440.0], [512.0, 490.0, 527.0]])
+    count = exact_inverse(fx, fy, (540, 200), x0=0, y0=0, step=64)[2]
+    assert count[490, 84] == 1 and count.max() == 1
+    # unfolded random grids with every node on a pixel centre (large cells: inexact slopes)
+    step, n = 64, 6
+    size = step * (n - 1)
+    checked = 0
+    for trial in range(80):
+        X, Y = np.meshgrid(np.arange(n) * step + 0.0, np.arange(n) * step + 0.0)
+        fx = X + rng.integers(-22, 23, X.shape)
+        fy = Y + rng.integers(-22, 23, Y.shape)
+        if trial % 2:  # mirrored: the node is the higher-index end of the edges below it
+            fy = (size - 1) - fy
+        o = _orientations(fx, fy)
+        if not ((o > 0).all() or (o < 0).all()):
+            continue
+        checked += 1
+        count = exact_inverse(fx, fy, (size, size), x0=0, y0=0, step=step)[2]
+        assert (count[30:-30, 30:-30] == 1).all(), trial
+    assert checked > 40
+
+
 def _brute_force_raster(fx, fy, shape, x0, y0, step):
     """Per-pixel reference of the fold-over rule: first unflipped triangle, else first flipped."""
     ny, nx = fx.shape
