@@ -19,7 +19,9 @@ spacings; our RIMLS with the library defaults (``rimls_smooth``: bilateral norma
 pre-filter, Gaussian sigma = 2 spacings, sigma_n 0.4, sigma_r 0.5), without the
 pre-filter, and in MeshLab-compatible mode; PyMeshLab's RIMLS with its defaults and
 with the best setting found for fandisk (filter scale 4, sigma_n 0.5), APSS, and its
-Taubin, two-step and Laplacian mesh smoothing (defaults).
+Taubin, two-step and Laplacian mesh smoothing (defaults). PyMeshLab's MLS filters run
+with ``projectionaccuracy=0`` (all projection steps): its default, 1e-4, multiplies an
+uninitialised value (``mlspipe/reference.py``).
 
 Run: ``.venv/bin/python benchmarks/bench_rimls_quality.py``
 """
@@ -55,10 +57,10 @@ def methods(v, n):
     yield "RIMLS (ours, defaults)", rimls_smooth(v, n)[0]
     yield "RIMLS (ours, no normal pre-filter)", rimls_smooth(v, n, normal_filter=False)[0]
     yield "RIMLS (ours, MeshLab-compatible)", RIMLSSurface.meshlab(v, n).project(v).positions
-    yield "PyMeshLab RIMLS (defaults)", meshlab_mls_projection(v, n, v, projection_accuracy=0.0)
+    yield "PyMeshLab RIMLS (defaults, accuracy 0)", meshlab_mls_projection(v, n, v, projection_accuracy=0.0)
     yield "PyMeshLab RIMLS (filter scale 4, sigma_n 0.5)", meshlab_mls_projection(
         v, n, v, filter_scale=4.0, sigma_n=0.5, projection_accuracy=0.0)
-    yield "PyMeshLab APSS (defaults)", meshlab_mls_projection(v, n, v, method="apss")
+    yield "PyMeshLab APSS (defaults, accuracy 0)", meshlab_mls_projection(v, n, v, method="apss")
     for label, name in (("PyMeshLab Taubin (defaults)", "apply_coord_taubin_smoothing"),
                         ("PyMeshLab two-step (defaults)", "apply_coord_two_steps_smoothing"),
                         ("PyMeshLab Laplacian (defaults)", "apply_coord_laplacian_smoothing")):
