@@ -375,9 +375,8 @@ def _raster_kernel(FXf, FYf, nx, ny, x0, y0, step, row_lo, row_hi, nbands, store
                     if yhi < ylo:
                         continue
                     # and no pixel column (most triangles of a per-pixel grid hold no pixel centre)
-                    if (math.ceil(max(min(xa, xb, xc), -1.0)) > W - 1
-                            or math.floor(min(max(xa, xb, xc), float(W))) < 0
-                            or math.ceil(max(min(xa, xb, xc), -1.0)) > math.floor(min(max(xa, xb, xc), float(W)))):
+                    if (max(math.ceil(max(min(xa, xb, xc), -1.0)), 0)
+                            > min(math.floor(min(max(xa, xb, xc), float(W))), W - 1)):
                         continue
                     area2 = (xb - xa) * (yc - ya) - (yb - ya) * (xc - xa)
                     if area2 == 0.0:
@@ -864,10 +863,10 @@ def remap(image: np.ndarray, bmap: BackwardMap, *, interpolation: str = "linear"
         colour = (0.0, 0.0, 0.0, 0.0)
     colour = tuple(c * top / 255.0 for c in colour)  # to the image's range (uint16, float32 in [0, 1])
     mx, my = bmap.map_x, bmap.map_y
-    if flag == cv2.INTER_LINEAR and img.dtype == np.uint8 and channels != 4:
+    if _remaps_fixed_point(image, interpolation, fill):
         # OpenCV's remap turns float maps into fixed point (1/32 px) tile by tile anyway;
         # converting once up front gives the same pixels, faster (not offered for every
-        # depth and interpolation, hence only here; _remaps_fixed_point says when)
+        # depth and interpolation, hence only here)
         mx, my = bmap.fixed if bmap.fixed is not None else cv2.convertMaps(mx, my, cv2.CV_16SC2)
     elif mx is None:  # only the fixed-point form was made: its float values (1/32 px)
         mx, my = cv2.convertMaps(bmap.fixed[0], bmap.fixed[1], cv2.CV_32FC1)
