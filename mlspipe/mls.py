@@ -265,7 +265,8 @@ class IMLSSurface:
             for rows, nb in search.query_chunks(cells.group_centres, target_pairs=target_pairs, first_chunk=512):
                 g_lo, g_hi = cells.group_ptr[rows.start], cells.group_ptr[rows.stop]
                 c_ptr = cells.cell_ptr[g_lo:g_hi + 1]
-                groups = np.repeat(np.arange(rows.stop - rows.start), np.diff(cells.group_ptr[rows.start:rows.stop + 1]))
+                per_group = np.diff(cells.group_ptr[rows.start:rows.stop + 1])  # cells of each block
+                groups = np.repeat(np.arange(rows.stop - rows.start), per_group)
                 sel = cells.order[c_ptr[0]:c_ptr[-1]]
                 o, dn, st = _imls.imls_project_cells(
                     start, self.points, self.normals, sel, c_ptr - c_ptr[0],
