@@ -28,7 +28,7 @@ meshes:
   sigmas: [1.5, 2.5]      # in mean edge lengths
   iterations: [5]
   auto: true              # plus the fully automatic `mlspipe smooth MESH -o OUT`
-  method: imls
+  method: auto            # imls for the sigma sweeps, apss for the automatic run
   cutoff: 3.0
   format: ply
   render: {enabled: true, size: 480, view: [0.0, 0.0, 1.0]}

@@ -8,6 +8,9 @@ Public names
 IMLSSurface
     Implicit MLS surface (constant local fit) of oriented points, built once,
     evaluated anywhere (``mlspipe.mls``).
+APSSSurface
+    Algebraic point set surface (a sphere fitted at each point; Guennebaud and Gross
+    2007): projection onto it (``mlspipe.mls``).
 RIMLSSurface, rimls_smooth
     Robust, feature-preserving implicit MLS (Öztireli et al. 2009): evaluation,
     projection, a MeshLab-compatible preset, and mesh smoothing (``mlspipe.mls``).
@@ -26,12 +29,13 @@ read_points, write_points, read_mesh, write_mesh
 
 __version__ = "0.1.0"
 
-__all__ = ["IMLSSurface", "MLSResult", "RIMLSSurface", "rimls_smooth", "smooth", "MLSDeformation", "ImageWarper",
+__all__ = ["IMLSSurface", "APSSSurface", "MLSResult", "RIMLSSurface", "rimls_smooth", "smooth", "MLSDeformation", "ImageWarper",
            "warp_image", "RadiusSearch", "Neighbors", "read_points", "write_points", "read_mesh", "write_mesh",
            "__version__"]
 
 _LAZY = {
     "IMLSSurface": "mlspipe.mls",
+    "APSSSurface": "mlspipe.mls",
     "MLSResult": "mlspipe.mls",
     "RIMLSSurface": "mlspipe.mls",
     "rimls_smooth": "mlspipe.mls",

@@ -4,28 +4,32 @@ The main entry point is :func:`smooth`: it takes a mesh as numpy arrays, an
 ``open3d.geometry.TriangleMesh``, a ``pymeshlab.Mesh`` or a
 :class:`~mlspipe.io.TriMesh`, and returns the same kind with every vertex moved
 ``iterations`` times by ``v <- v - f(v) grad f(v)``, f being the MLS function of the
-*original* vertices and normals (``docs/projection.md``). Connectivity is never
+*original* vertices and normals (``docs/derivations.md``). Connectivity is never
 changed.
 
 Defaults (:func:`auto_parameters`), measured on the pymeshlab bunny with Gaussian
 noise of 0.5% of the bounding-box diagonal (``docs/meshes.md``):
 
-* σ = 2.5 mean edge lengths, 8 iterations, when σ is not given;
+* σ = 2.5 mean edge lengths, 8 iterations, when σ is not given, and then the
+  projection onto spheres fitted at each vertex (APSS, :data:`AUTO_METHOD`) instead of
+  the exercise's constant fit (``method="imls"``, the default when σ is given): the
+  same recipe with the constant fit ends 6% further from the clean bunny;
 * normals: when σ is given, the file's normals if it has them (renormalised),
   else area-weighted face normals; when σ is not given, ``"refined"`` normals:
   face normals diffused over the mesh at a scale of 4 mean edge lengths, used
   for a first projection (σ = 2 edge lengths, 5 iterations), whose result's
-  normals (diffused at 2 edge lengths) then define f for the real projection;
+  normals (diffused at 3 edge lengths) then define f for the real projection;
 * bias correction (on with ``"refined"`` normals): the constant-fit IMLS
   surface of a curved shape lies outside it by about σ²H/2 (H the mean curvature),
-  and noisy samples lie s²H outside it themselves (s the noise per axis). The
-  offset is measured by projecting the smoothed mesh onto its own MLS surface at
-  1.6 σ, taken along the normal, scaled back by (1/1.6)², multiplied by
+  and noisy samples lie s²H outside it themselves (s the noise per axis); a sphere
+  fit has no offset on spheres, but still smooths away detail and sees the
+  samples' own offset. The offset is measured by projecting the smoothed mesh
+  onto its own MLS surface at 1.6 σ, taken along the normal, scaled back by (1/1.6)², multiplied by
   1 + 2s²/σ² (s estimated from the projection distances) and subtracted, clipped
   to 0.25 σ per vertex (:func:`_bias_offset`).
 
 Method registry: :data:`METHODS` maps a name to a projection function with the
-signature of :func:`project_imls`; RIMLS plugs in as ``"rimls"``.
+signature of :func:`project_imls`; the sphere fit is ``"apss"``, RIMLS ``"rimls"``.
 """
 
 from __future__ import annotations
@@ -40,8 +44,9 @@ from ._typing import ArrayLike, FloatArray
 from .io import TriMesh
 
 __all__ = ["MeshArrays", "SmoothResult", "as_arrays", "like", "mean_edge_length", "mesh_scale", "vertex_normals",
-           "diffuse_normals", "auto_parameters", "smooth", "smooth_arrays", "project_imls", "project_rimls", "METHODS",
-           "NORMAL_MODES", "add_noise", "make_primitive", "PRIMITIVES", "noisy_primitive"]
+           "diffuse_normals", "auto_parameters", "smooth", "smooth_arrays", "project_imls", "project_apss",
+           "project_rimls", "METHODS", "AUTO_METHOD", "NORMAL_MODES", "add_noise", "make_primitive", "PRIMITIVES",
+           "noisy_primitive"]
 
 log = logging.getLogger(__name__)
 
@@ -261,6 +266,16 @@ def project_imls(points: FloatArray, normals: FloatArray, queries: FloatArray, *
         queries, iterations=iterations, progress=progress)
 
 
+def project_apss(points: FloatArray, normals: FloatArray, queries: FloatArray, *, sigma: float,
+                 iterations: int, cutoff: float = 3.0, progress: bool = False, spherical: float = 1.0, **_unused):
+    """Project ``queries`` onto the APSS surface (sphere fits) of ``points``/``normals``
+    (:meth:`mlspipe.mls.APSSSurface.project`). Returns its ``IMLSProjection``."""
+    from .mls import APSSSurface
+
+    return APSSSurface(points, normals, sigma=sigma, cutoff=cutoff, spherical=spherical).project(
+        queries, iterations=iterations, progress=progress)
+
+
 def project_rimls(points: FloatArray, normals: FloatArray, queries: FloatArray, *, sigma: float | None = None,
                   iterations: int = 1, cutoff: float = 3.0, progress: bool = False, max_iters: int | None = None,
                   normal_filter: bool | dict = True, **options):
@@ -284,10 +299,13 @@ def project_rimls(points: FloatArray, normals: FloatArray, queries: FloatArray, 
 
 #: Projection methods by name: ``fn(points, normals, queries, *, sigma, iterations, **options)``
 #: returning an object with ``positions`` and ``defined`` (as :class:`mlspipe.mls.Projection`
-#: and :class:`mlspipe.mls.IMLSProjection`; ``researched`` is optional). For ``imls``
-#: ``iterations`` are projection steps; for ``rimls`` they are passes over the vertices
-#: (each of at most ``max_iters`` steps, MeshLab's MaxProjectionIters).
-METHODS: dict[str, Callable[..., Any]] = {"imls": project_imls, "rimls": project_rimls}
+#: and :class:`mlspipe.mls.IMLSProjection`; ``researched`` is optional). For ``imls`` and
+#: ``apss`` ``iterations`` are projection steps; for ``rimls`` they are passes over the
+#: vertices (each of at most ``max_iters`` steps, MeshLab's MaxProjectionIters).
+METHODS: dict[str, Callable[..., Any]] = {"imls": project_imls, "apss": project_apss, "rimls": project_rimls}
+
+#: The projection of the automatic mode (no sigma given) when ``method`` is not given.
+AUTO_METHOD = "apss"
 
 
 class AutoParameters(NamedTuple):
@@ -465,13 +483,15 @@ def _bias_offset(points, normals, *, sigma, noise2, reproject):
 def smooth_arrays(vertices: ArrayLike, faces: ArrayLike, normals: ArrayLike | None = None, *,
                   sigma: float | None = None, iterations: int | None = None, normal_mode: str = "auto",
                   normal_scale: float | None = None, bias_correction: bool | None = None,
-                  method: str = "imls", cutoff: float = 3.0, progress: bool = False,
+                  method: str | None = None, cutoff: float = 3.0, progress: bool = False,
                   tangential: int | None = None, **method_options) -> SmoothResult:
     """Smooth a mesh given as arrays; see :func:`smooth` for the parameters."""
     from ._validate import positive
 
     v = np.array(vertices, np.float64)
     f = np.asarray(faces, np.int64).reshape(-1, 3)
+    if method is None:
+        method = AUTO_METHOD if sigma is None else "imls"
     if method not in METHODS:
         raise ValueError(f"method must be one of {', '.join(METHODS)}, got {method!r}")
     if normal_mode not in NORMAL_MODES:
@@ -524,8 +544,10 @@ def smooth_arrays(vertices: ArrayLike, faces: ArrayLike, normals: ArrayLike | No
     if mode == "refined":
         log.info("normals: face normals diffused at %.4g, then a first projection (sigma %.4g, %d iterations)",
                  normal_scale, FIRST_SIGMA_EDGES * e, FIRST_ITERATIONS)
-        first = project(v[samples], nrm[samples], v[samples], sigma=FIRST_SIGMA_EDGES * e,
-                        iterations=FIRST_ITERATIONS, **opts)
+        # the first projection only re-estimates the normals: the constant fit at the
+        # smaller sigma, whatever the final method (measured best; docs/meshes.md)
+        first = project_imls(v[samples], nrm[samples], v[samples], sigma=FIRST_SIGMA_EDGES * e,
+                             iterations=FIRST_ITERATIONS, **opts)
         v1 = v.copy()
         v1[samples] = first.positions
         n1, ok1 = vertex_normals(v1, f)
@@ -575,7 +597,7 @@ def smooth_arrays(vertices: ArrayLike, faces: ArrayLike, normals: ArrayLike | No
 
 
 def smooth(mesh: Any, *, sigma: float | None = None, iterations: int | None = None, normals: str = "auto",
-           normal_scale: float | None = None, bias_correction: bool | None = None, method: str = "imls",
+           normal_scale: float | None = None, bias_correction: bool | None = None, method: str | None = None,
            cutoff: float = 3.0, tangential: int | None = None, return_info: bool = False, **method_options):
     """Smooth a triangle mesh by MLS projection of its vertices onto the surface of its
     original vertices and normals.
@@ -599,8 +621,10 @@ def smooth(mesh: Any, *, sigma: float | None = None, iterations: int | None = No
     bias_correction : bool, optional
         Remove the constant-fit MLS offset on curved parts (default: on for
         ``refined`` normals only).
-    method : str
-        Projection method, a key of :data:`METHODS` (default ``imls``).
+    method : {'imls', 'apss', 'rimls'}, optional
+        Projection method, a key of :data:`METHODS`: ``imls`` the exercise's constant
+        fit ``v - f grad f``, ``apss`` a sphere fit, ``rimls`` robust. Default:
+        ``apss`` (:data:`AUTO_METHOD`) in the automatic mode (no ``sigma``), else ``imls``.
     cutoff : float
         Kernel support in units of σ (default 3).
     tangential : int, optional

@@ -1,8 +1,9 @@
 """MLS surfaces of oriented point sets: build once, evaluate anywhere.
 
-:class:`IMLSSurface` ties the Open3D radius search (:mod:`mlspipe.neighbors`) to
-the numerical kernels (:mod:`mlspipe.kernels.imls`), processing queries in chunks
-so that memory stays bounded.
+:class:`IMLSSurface` (constant fit) and :class:`APSSSurface` (sphere fit) tie the
+Open3D radius search (:mod:`mlspipe.neighbors`) to the numerical kernels
+(:mod:`mlspipe.kernels.imls`), processing queries in chunks so that memory stays
+bounded.
 """
 
 from __future__ import annotations
@@ -16,7 +17,7 @@ from ._typing import ArrayLike, BoolArray, FloatArray
 from ._validate import as_points, positive, unit_normals
 from .kernels import imls as _imls
 
-__all__ = ["IMLSSurface", "MLSResult", "IMLSProjection", "RIMLSSurface", "Projection", "filter_normals",
+__all__ = ["IMLSSurface", "APSSSurface", "MLSResult", "IMLSProjection", "RIMLSSurface", "Projection", "filter_normals",
            "rimls_smooth", "rimls_smoothing_surface", "MESHLAB_RIMLS"]
 
 log = logging.getLogger(__name__)
@@ -114,33 +115,13 @@ def _cells(points: FloatArray, size: float, *, group: int = 2) -> _Cells:
     return _Cells(order.astype(np.int64), cell_ptr, centres, group_ptr, group_centres)
 
 
-class IMLSSurface:
-    r"""Implicit MLS surface with a constant local fit and a truncated Gaussian.
+class _CellProjected:
+    """Samples with normals, a Gaussian of width sigma and a projection by cells (the shared part
+    of :class:`IMLSSurface` and :class:`APSSSurface`)."""
 
-    ``f(x) = sum_i phi_i n_i.(x - p_i) / sum_i phi_i`` with
-    ``phi_i = exp(-|x - p_i|^2 / sigma^2)`` for ``|x - p_i| < cutoff * sigma``.
-
-    Parameters
-    ----------
-    points : (n, d) array_like
-        Sample positions, ``d`` = 2 or 3.
-    normals : (n, d) array_like
-        Sample normals; renormalised to unit length (zero-length rows are an error).
-    sigma : float
-        Gaussian width, in the units of ``points``.
-    cutoff : float, optional
-        Support radius in units of ``sigma`` (default 3).
-
-    Examples
-    --------
-    >>> import numpy as np
-    >>> t = np.linspace(0, 2 * np.pi, 200, endpoint=False)
-    >>> circle = np.c_[np.cos(t), np.sin(t)]
-    >>> surf = IMLSSurface(circle, circle, sigma=0.1)
-    >>> res = surf(np.array([[1.05, 0.0]]))
-    >>> bool(abs(res.value[0] - 0.05) < 1e-2), res.defined.tolist()
-    (True, [True])
-    """
+    #: the kernel's step: False the IMLS step x - f grad f, True the APSS sphere fit
+    _sphere = False
+    _spherical = 1.0
 
     def __init__(self, points: ArrayLike, normals: ArrayLike, *, sigma: float, cutoff: float = 3.0):
         self.points = as_points(points, "points")
@@ -164,41 +145,16 @@ class IMLSSurface:
             self._search = RadiusSearch(self.points, radius=self.support * _RADIUS_SLACK)
         return self._search
 
-    def __call__(self, queries: ArrayLike, *, gradient: bool = True) -> MLSResult:
-        """Evaluate f (and grad f) at arbitrary query points.
-
-        Parameters
-        ----------
-        queries : (m, d) array_like
-            Query points, same dimension as the samples.
-        gradient : bool, optional
-            Also return grad f (default True).
-
-        Returns
-        -------
-        MLSResult
-        """
-        q = as_points(queries, "queries", dims=(self.dim,), min_rows=0)
-        m = q.shape[0]
-        value = np.zeros(m)
-        grad = np.zeros((m, self.dim)) if gradient else None
-        defined = np.zeros(m, dtype=bool)
-        for rows, nb in self.search.query_chunks(q):
-            f, g, ok = _imls.imls_csr(q[rows], self.points, self.normals, nb.indptr, nb.indices,
-                                      sigma=self.sigma, cutoff=self.cutoff, gradient=gradient)
-            value[rows], defined[rows] = f, ok
-            if gradient:
-                grad[rows] = g
-        return MLSResult(value, grad, defined)
-
     def project(self, queries: ArrayLike, *, iterations: int = 1, margin: float | None = None,
                 cell: float | None = None, target_pairs: int = 1 << 23, progress: bool = False) -> IMLSProjection:
-        r"""Move queries onto the zero set: ``x <- x - f(x) grad f(x)``, ``iterations`` times.
+        r"""Move queries onto the surface, ``iterations`` steps each.
 
-        f and grad f always come from this surface's samples (the original
-        vertices and normals when smoothing a mesh), so each query moves
-        independently of the others. A query with no sample within the cut-off
-        at some step stays where it is then and is reported in ``undefined``.
+        A step is ``x <- x - f(x) grad f(x)`` for :class:`IMLSSurface` and the move
+        onto the sphere fitted at x for :class:`APSSSurface`. The fit always comes
+        from this surface's samples (the original vertices and normals when
+        smoothing a mesh), so each query moves independently of the others. A
+        query with no sample within the cut-off at some step stays where it is
+        then and is reported in ``undefined``.
 
         Queries are grouped in cubic cells of side ``cell``; each cell is searched
         once (Open3D fixed-radius search around the cell's centre, radius
@@ -271,7 +227,8 @@ class IMLSSurface:
                 o, dn, st = _imls.imls_project_cells(
                     start, self.points, self.normals, sel, c_ptr - c_ptr[0],
                     nb.indptr, nb.indices, sigma=self.sigma, cutoff=self.cutoff, margin=margin,
-                    iterations=left, out=sub_out, groups=groups, centres=cells.centres[g_lo:g_hi])
+                    iterations=left, out=sub_out, groups=groups, centres=cells.centres[g_lo:g_hi],
+                    sphere=self._sphere, spherical=self._spherical)
                 sub_done[sel], sub_status[sel] = dn[sel], st[sel]
                 say("projection: cell blocks %d-%d of %d (%d queries, %.0f candidates per block)", rows.start,
                     rows.stop, ngroup, sel.size, nb.indices.size / max(rows.stop - rows.start, 1))
@@ -286,6 +243,63 @@ class IMLSSurface:
             if rounds > iterations + 1:  # pragma: no cover - each round makes at least one step per query
                 raise RuntimeError("projection did not finish")
         return IMLSProjection(out, ~undefined, done, researched)
+
+
+class IMLSSurface(_CellProjected):
+    r"""Implicit MLS surface with a constant local fit and a truncated Gaussian.
+
+    ``f(x) = sum_i phi_i n_i.(x - p_i) / sum_i phi_i`` with
+    ``phi_i = exp(-|x - p_i|^2 / sigma^2)`` for ``|x - p_i| < cutoff * sigma``.
+
+    Parameters
+    ----------
+    points : (n, d) array_like
+        Sample positions, ``d`` = 2 or 3.
+    normals : (n, d) array_like
+        Sample normals; renormalised to unit length (zero-length rows are an error).
+    sigma : float
+        Gaussian width, in the units of ``points``.
+    cutoff : float, optional
+        Support radius in units of ``sigma`` (default 3).
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> t = np.linspace(0, 2 * np.pi, 200, endpoint=False)
+    >>> circle = np.c_[np.cos(t), np.sin(t)]
+    >>> surf = IMLSSurface(circle, circle, sigma=0.1)
+    >>> res = surf(np.array([[1.05, 0.0]]))
+    >>> bool(abs(res.value[0] - 0.05) < 1e-2), res.defined.tolist()
+    (True, [True])
+    """
+
+
+    def __call__(self, queries: ArrayLike, *, gradient: bool = True) -> MLSResult:
+        """Evaluate f (and grad f) at arbitrary query points.
+
+        Parameters
+        ----------
+        queries : (m, d) array_like
+            Query points, same dimension as the samples.
+        gradient : bool, optional
+            Also return grad f (default True).
+
+        Returns
+        -------
+        MLSResult
+        """
+        q = as_points(queries, "queries", dims=(self.dim,), min_rows=0)
+        m = q.shape[0]
+        value = np.zeros(m)
+        grad = np.zeros((m, self.dim)) if gradient else None
+        defined = np.zeros(m, dtype=bool)
+        for rows, nb in self.search.query_chunks(q):
+            f, g, ok = _imls.imls_csr(q[rows], self.points, self.normals, nb.indptr, nb.indices,
+                                      sigma=self.sigma, cutoff=self.cutoff, gradient=gradient)
+            value[rows], defined[rows] = f, ok
+            if gradient:
+                grad[rows] = g
+        return MLSResult(value, grad, defined)
 
     def grid(self, x: ArrayLike, y: ArrayLike) -> tuple[FloatArray, BoolArray]:
         """Evaluate f on the regular 2D grid ``x`` × ``y`` (2D samples only).
@@ -304,6 +318,57 @@ class IMLSSurface:
         """
         xs, ys = _grid_axes(x, y, self.dim)
         return _imls.imls_grid(xs, ys, self.points, self.normals, sigma=self.sigma, cutoff=self.cutoff)
+
+
+class APSSSurface(_CellProjected):
+    r"""Algebraic point set surface: a sphere fitted at each point (Guennebaud and Gross 2007).
+
+    At x the algebraic sphere :math:`u_0 + u\cdot y + u_4 |y|^2 = 0` is fitted to the
+    samples within ``cutoff * sigma`` with the Gaussian weights of :class:`IMLSSurface`,
+    its gradient matching their normals in the least-squares sense (closed form,
+    ``docs/derivations.md`` §5), and a projection step moves x to the sphere's closest
+    point. A sphere is reproduced exactly, whatever the noise-free sampling, where the
+    constant fit of :class:`IMLSSurface` lies about σ²H/2 off a surface of mean
+    curvature H. Only projection is offered (:meth:`project`).
+
+    Parameters
+    ----------
+    points : (n, d) array_like
+        Sample positions, ``d`` = 2 or 3.
+    normals : (n, d) array_like
+        Sample normals; renormalised to unit length (zero-length rows are an error).
+    sigma : float
+        Gaussian width, in the units of ``points``.
+    cutoff : float, optional
+        Support radius in units of ``sigma`` (default 3).
+    spherical : float, optional
+        Factor on the fitted curvature :math:`u_4` (MeshLab's "spherical parameter"):
+        1 a sphere fit (default), 0 a plane fit.
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> t = np.linspace(0, 2 * np.pi, 200, endpoint=False)
+    >>> circle = np.c_[np.cos(t), np.sin(t)]
+    >>> res = APSSSurface(circle, circle, sigma=0.1).project(np.array([[1.05, 0.0]]), iterations=1)
+    >>> bool(abs(np.hypot(*res.positions[0]) - 1) < 1e-12)
+    True
+    """
+
+    _sphere = True
+
+    def __init__(self, points: ArrayLike, normals: ArrayLike, *, sigma: float, cutoff: float = 3.0,
+                 spherical: float = 1.0):
+        super().__init__(points, normals, sigma=sigma, cutoff=cutoff)
+        spherical = float(spherical)
+        if not np.isfinite(spherical):
+            raise ValueError(f"spherical must be finite, got {spherical}")
+        self._spherical = spherical
+
+    @property
+    def spherical(self) -> float:
+        """Factor on the fitted curvature (1 a sphere fit, 0 a plane fit)."""
+        return self._spherical
 
 
 # --- RIMLS ---------------------------------------------------------------------------

@@ -345,7 +345,7 @@ def test_bias_correction_measures_the_noise_and_centres_the_sphere():
     # mean radius error stays below a tenth of the IMLS offset sigma^2 / (2R) that the
     # correction removes (measured: gain 1.10, mean radius - 1 = +2e-5; +0.0031 without).
     (noisy, clean) = noisy_primitive("sphere", resolution=100, noise=0.005, seed=1)
-    res = smooth_arrays(noisy.vertices, noisy.faces)
+    res = smooth_arrays(noisy.vertices, noisy.faces, method="imls")  # the automatic recipe, constant fit
     s = 0.005 * np.sqrt(12.0)  # the bbox diagonal of the unit sphere is 2 sqrt(3)
     sigma = res.info["sigma"]
     assert abs(res.info["noise"] / s - 1) < 0.1
@@ -353,5 +353,9 @@ def test_bias_correction_measures_the_noise_and_centres_the_sphere():
     mean_offset = np.mean(np.linalg.norm(res.vertices, axis=1) - 1)
     assert abs(mean_offset) < 0.1 * sigma**2 / 2
     # without the correction the vertices sit outside by about that offset
-    plain = smooth_arrays(noisy.vertices, noisy.faces, bias_correction=False)
+    plain = smooth_arrays(noisy.vertices, noisy.faces, bias_correction=False, method="imls")
     assert np.mean(np.linalg.norm(plain.vertices, axis=1) - 1) > 0.5 * sigma**2 / 2
+    # the sphere fit of the automatic mode has no such offset, even without the correction
+    sphere_fit = smooth_arrays(noisy.vertices, noisy.faces, bias_correction=False)
+    assert sphere_fit.info["method"] == "apss"
+    assert abs(np.mean(np.linalg.norm(sphere_fit.vertices, axis=1) - 1)) < 0.1 * sigma**2 / 2

@@ -22,11 +22,11 @@ _FMT = argparse.ArgumentDefaultsHelpFormatter
 def _method_names():
     from ..meshes import METHODS
 
-    return sorted(METHODS)
+    return ["auto"] + sorted(METHODS)
 
 
 def register(sub: argparse._SubParsersAction) -> None:
-    from ..meshes import ITERATIONS, NORMAL_SCALE_EDGES, PRIMITIVES, SIGMA_EDGES
+    from ..meshes import AUTO_METHOD, ITERATIONS, NORMAL_SCALE_EDGES, PRIMITIVES, SIGMA_EDGES
 
     p = sub.add_parser("get-mesh", formatter_class=_FMT, help="write a mesh from a file, a pymeshlab sample or a generator",
                        description="Write a clean mesh to OUT (format from its extension). SOURCE is a mesh file "
@@ -54,8 +54,9 @@ def register(sub: argparse._SubParsersAction) -> None:
                        description="Project every vertex K times, v <- v - f(v) grad f(v), onto the MLS surface of "
                                    "the ORIGINAL vertices and normals (f is never rebuilt), and write the result with "
                                    "the same faces. Without --sigma, sigma and K come from the mesh's mean edge "
-                                   f"length (sigma = {SIGMA_EDGES:g} edges, K = {ITERATIONS}) and the normals are "
-                                   "re-estimated robustly ('refined', with bias correction), and 4 rounds of "
+                                   f"length (sigma = {SIGMA_EDGES:g} edges, K = {ITERATIONS}), each step moves the "
+                                   f"vertex onto a sphere fitted there ({AUTO_METHOD.upper()}) instead, the normals "
+                                   "are re-estimated robustly ('refined', with bias correction), and 4 rounds of "
                                    "tangential relaxation (each followed by a projection) even out the vertices and "
                                    "unfold the triangles, for noisy scans. With "
                                    "--sigma the file's normals (renormalised) define f, or area-weighted face normals "
@@ -77,14 +78,17 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--normal-scale", type=float, default=None,
                    help=f"length scale of the normal smoothing (default {NORMAL_SCALE_EDGES:g} mean edge lengths)")
     p.add_argument("--bias-correction", choices=["auto", "on", "off"], default="auto",
-                   help="subtract the constant-fit MLS offset on curved parts; auto = on with refined normals")
+                   help="subtract the MLS offset on curved parts, measured on the result; auto = on with refined "
+                        "normals")
     p.add_argument("--tangential", type=int, default=None, metavar="N",
                    help="rounds of tangential relaxation after the projection (default: 4 with refined normals, "
                         "else 0, the exercise's plain projection)")
-    p.add_argument("--method", choices=_method_names(), default="imls",
-                   help="MLS definition: imls (the exercise's constant fit) or rimls (robust, keeps sharp "
-                        "features: the mesh's own normals, bilateral-filtered, one pass; --iterations are then "
-                        "passes over the mesh and --max-iters the steps per vertex within a pass)")
+    p.add_argument("--method", choices=_method_names(), default="auto",
+                   help="MLS definition: imls (the exercise's constant fit, v - f grad f), apss (a sphere fit at "
+                        "each step: no offset on curved parts) or rimls (robust, keeps sharp features: the mesh's "
+                        "own normals, bilateral-filtered, one pass; --iterations are then passes over the mesh and "
+                        f"--max-iters the steps per vertex within a pass); auto = {AUTO_METHOD} without a sigma, "
+                        "imls with one")
     p.add_argument("--cutoff", type=float, default=3.0, help="kernel support in units of sigma")
     p.add_argument("--info", default=None, help="also write the parameters used and counts as JSON here")
     g = add_rimls_options(p)
@@ -195,7 +199,8 @@ def run_smooth(args) -> int:
     mode = "refined" if args.normals == "estimate" else args.normals
     if mode == "file" and m.normals is None:
         raise InputError(args.mesh, "has no vertex normals, but --normals file was asked for")
-    if sigma is None and not len(m.faces) and args.method == "imls":
+    method = None if args.method == "auto" else args.method
+    if sigma is None and not len(m.faces) and method != "rimls":
         raise InputError(args.mesh, "has no faces: give --sigma (and normals in the file)")
     if mode in ("faces", "smoothed", "refined") and not len(m.faces):
         raise InputError(args.mesh, f"has no faces, needed for --normals {mode}")
@@ -216,11 +221,11 @@ def run_smooth(args) -> int:
     with Timer("smoothing"):
         res = smooth_arrays(m.vertices, m.faces, m.normals, sigma=sigma, iterations=args.iterations,
                             normal_mode=mode, normal_scale=args.normal_scale, bias_correction=bias,
-                            tangential=args.tangential, method=args.method, cutoff=args.cutoff, progress=True,
+                            tangential=args.tangential, method=method, cutoff=args.cutoff, progress=True,
                             **method_options)
     info = res.info
-    log.info("sigma %.6g (%s), %d iterations, normals %s, bias correction %s, %d tangential rounds; "
-             "%d vertices undefined (stayed put), %d searched again", info["sigma"],
+    log.info("%s, sigma %.6g (%s), %d iterations, normals %s, bias correction %s, %d tangential rounds; "
+             "%d vertices undefined (stayed put), %d searched again", info["method"].upper(), info["sigma"],
              f"{info['sigma'] / info['mean_edge']:.3g} mean edge lengths" if info["mean_edge"] else "given",
              info["iterations"], info["normals"], "on" if info["bias_correction"] else "off", info["tangential"],
              info["undefined"], info["researched"])

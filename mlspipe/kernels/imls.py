@@ -259,10 +259,60 @@ def _expneg(y):
     return p * p
 
 
+@numba.njit(inline="always", fastmath=True, cache=True)
+def _sphere_step(s0, sg, snx, sny, snz, stx, sty, stz, srr, spherical, inv_s2):
+    r"""The APSS step: fit an algebraic sphere at x, return the move of x onto it.
+
+    From the weighted sums over the samples with :math:`t_i = x - p_i` (the IMLS step's
+    :math:`\sum\phi`, :math:`\sum\phi\, n\cdot t`, :math:`\sum\phi n`,
+    :math:`\sum\phi t`, and :math:`\sum\phi |t|^2`), in coordinates centred on x, the
+    sphere :math:`u_0 + u\cdot y + u_4 |y|^2 = 0` whose gradient best matches the normals
+    (Guennebaud and Gross 2007, ``docs/derivations.md`` §5), ``u4`` scaled by
+    ``spherical``; then the closest point of that sphere (or plane) to the origin.
+    Returns ``(ok, dx, dy, dz)``; ok is False where the fit is undefined (normals that
+    cancel out).
+    """
+    inv = 1.0 / s0
+    bx = -stx * inv  # weighted mean of p - x
+    by = -sty * inv
+    bz = -stz * inv
+    nx = snx * inv  # weighted mean normal
+    ny = sny * inv
+    nz = snz * inv
+    pp = srr * inv  # weighted mean of |p - x|^2
+    den = pp - (bx * bx + by * by + bz * bz)
+    num = -sg * inv - (bx * nx + by * ny + bz * nz)
+    # den is the weighted variance of the positions: 0 only for a single point (a plane then)
+    u4 = 0.5 * spherical * num / den if den > 1e-12 * pp else 0.0
+    ux = nx - 2.0 * u4 * bx
+    uy = ny - 2.0 * u4 * by
+    uz = nz - 2.0 * u4 * bz
+    u0 = -(ux * bx + uy * by + uz * bz) - u4 * pp
+    uu = ux * ux + uy * uy + uz * uz
+    if not uu > 0.0:
+        return False, 0.0, 0.0, 0.0
+    # a sphere while its radius stays below 1e9 sigma, else the plane u0 + u.y = 0
+    if abs(u4) > 1e-9 * math.sqrt(uu * inv_s2):
+        cx = -0.5 * ux / u4
+        cy = -0.5 * uy / u4
+        cz = -0.5 * uz / u4
+        c2 = cx * cx + cy * cy + cz * cz
+        r2 = c2 - u0 / u4
+        if r2 > 0.0 and c2 > 0.0:
+            s = 1.0 - math.sqrt(r2 / c2)  # the origin's closest sphere point: c (1 - r/|c|)
+            return True, cx * s, cy * s, cz * s
+    t = -u0 / uu
+    return True, t * ux, t * uy, t * uz
+
+
 @numba.njit(parallel=True, cache=True, fastmath=True)
 def _imls_project_cells_kernel(queries, points, normals, order, cell_ptr, groups, cand_ptr, cand_idx, centres,
-                               nshell, inv_s2, r2max, margin, iters, out, done, status):
+                               nshell, inv_s2, r2max, margin, iters, out, done, status, sphere, spherical):
     """Project the queries of each cell, all steps at once, on the cell's candidates (3D).
+
+    Each step is the IMLS step ``x - f grad f`` or, with ``sphere``, the projection onto
+    the algebraic sphere fitted at x (APSS, :func:`_sphere_step`; ``spherical`` scales its
+    curvature: 1 a sphere fit, 0 a plane fit). Both come from the same weighted sums.
 
     Cell ``c`` takes candidate list ``groups[c]``. With ``nshell > 0`` it keeps only
     those that can be within reach (``sqrt(r2max) + margin``) of one of its queries,
@@ -380,6 +430,7 @@ def _imls_project_cells_kernel(queries, points, normals, order, cell_ptr, groups
                 sgx = 0.0
                 sgy = 0.0
                 sgz = 0.0
+                srr = 0.0
                 for j in range(m):
                     tx = x - lpx[j]
                     ty = y - lpy[j]
@@ -400,16 +451,26 @@ def _imls_project_cells_kernel(queries, points, normals, order, cell_ptr, groups
                     sgx += wg * tx
                     sgy += wg * ty
                     sgz += wg * tz
+                    srr += w * r2
                 if not s0 > 0.0:
                     st_q = 1
                     break
-                f = sg / s0
-                gx = (snx - c2 * (sgx - f * stx)) / s0
-                gy = (sny - c2 * (sgy - f * sty)) / s0
-                gz = (snz - c2 * (sgz - f * stz)) / s0
-                x -= f * gx
-                y -= f * gy
-                z -= f * gz
+                if sphere:
+                    ok, dx, dy, dz = _sphere_step(s0, sg, snx, sny, snz, stx, sty, stz, srr, spherical, inv_s2)
+                    if not ok:
+                        st_q = 1
+                        break
+                    x += dx
+                    y += dy
+                    z += dz
+                else:
+                    f = sg / s0
+                    gx = (snx - c2 * (sgx - f * stx)) / s0
+                    gy = (sny - c2 * (sgy - f * sty)) / s0
+                    gz = (snz - c2 * (sgz - f * stz)) / s0
+                    x -= f * gx
+                    y -= f * gy
+                    z -= f * gz
                 it += 1
             out[q, 0] = x
             out[q, 1] = y
@@ -427,7 +488,8 @@ def imls_project_cells(queries: FloatArray, points: FloatArray, normals: FloatAr
                        cell_ptr: IntArray, cand_ptr: IntArray, cand_idx: IntArray, *, sigma: float,
                        cutoff: float, margin: float, iterations, out: FloatArray | None = None,
                        groups: IntArray | None = None, centres: FloatArray | None = None,
-                       shells: int = 16) -> tuple[FloatArray, IntArray, np.ndarray]:
+                       shells: int = 16, sphere: bool = False, spherical: float = 1.0
+                       ) -> tuple[FloatArray, IntArray, np.ndarray]:
     r"""Project queries onto the IMLS zero set, several steps per query in one call.
 
     Each step is :math:`x \leftarrow x - f(x)\,\nabla f(x)` with f, grad f of
@@ -447,6 +509,10 @@ def imls_project_cells(queries: FloatArray, points: FloatArray, normals: FloatAr
     inequality): the same result, fewer candidates touched.
     A query that moves farther than ``margin`` from its start while steps remain
     stops there with status 2 (the caller searches again from there).
+
+    With ``sphere`` each step instead moves x onto the algebraic sphere fitted at x
+    to the samples within the cut-off, with the same Gaussian weights (APSS,
+    :func:`_sphere_step`); the sums are the same, plus :math:`\sum\phi |t|^2`.
 
     Parameters
     ----------
@@ -470,6 +536,11 @@ def imls_project_cells(queries: FloatArray, points: FloatArray, normals: FloatAr
         A point in each cell (its centre) to sort its candidates by distance from.
     shells : int
         Number of distance shells with ``centres`` (default 16).
+    sphere : bool
+        APSS steps (algebraic sphere fit) instead of IMLS steps (default False).
+    spherical : float
+        With ``sphere``: factor on the fitted curvature (1 a sphere fit, default;
+        0 a plane fit through the weighted mean with the weighted mean normal).
 
     Returns
     -------
@@ -488,7 +559,7 @@ def imls_project_cells(queries: FloatArray, points: FloatArray, normals: FloatAr
                                         cand_idx, sigma=sigma, cutoff=cutoff, margin=margin,
                                         iterations=iterations, out=None if out is None else _pad_z(out),
                                         groups=groups, centres=None if centres is None else _pad_z(centres),
-                                        shells=shells)
+                                        shells=shells, sphere=sphere, spherical=spherical)
         if out is None:
             out = o3[:, :2].copy()
         else:
@@ -516,5 +587,6 @@ def imls_project_cells(queries: FloatArray, points: FloatArray, normals: FloatAr
                                np.ascontiguousarray(order, np.int64), np.ascontiguousarray(cell_ptr, np.int64),
                                groups, np.ascontiguousarray(cand_ptr, np.int64),
                                np.ascontiguousarray(cand_idx, np.int64), centres, nshell,
-                               1.0 / sigma**2, (cutoff * sigma) ** 2, float(margin), iters, out, done, status)
+                               1.0 / sigma**2, (cutoff * sigma) ** 2, float(margin), iters, out, done, status,
+                               bool(sphere), float(spherical))
     return out, done, status

@@ -84,9 +84,11 @@ properties:
         description: Also run `mlspipe smooth` with automatic σ, iterations and normals (files sigma~auto_iters~auto).
       method:
         type: string
-        enum: [imls]
-        default: imls
-        description: MLS definition used by `mlspipe smooth --method`.
+        enum: [auto, imls, apss]
+        default: auto
+        description: >-
+          MLS definition used by `mlspipe smooth --method`: auto = the constant fit (imls)
+          for the sigma sweeps and the sphere fit (apss) for the automatic run.
       cutoff:
         type: number
         exclusiveMinimum: 0
