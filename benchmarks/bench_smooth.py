@@ -10,7 +10,8 @@ timed in the same run, best of ``--repeat``; peak extra resident memory.
 
 Table 2 (item 10): the bunny with Gaussian noise of 0.5% of the bbox diagonal per
 axis (seed 1), normals only from the noisy mesh; RMS distance of each output's
-vertices to the clean surface, relative to the diagonal.
+vertices to the clean surface, relative to the diagonal. ``--seeds 1,2,3`` adds one
+row per seed for our defaults and the constant fit.
 """
 
 from __future__ import annotations
@@ -75,7 +76,7 @@ def speed(levels: int, repeat: int, million: bool) -> None:
                     title="Memory bound: ~1M-vertex sphere, σ = 2 mean edge lengths")
 
 
-def quality() -> None:
+def quality(seeds=()) -> None:
     from mlspipe.compare import run_meshlab
     from mlspipe.datasets import pymeshlab_sample_mesh
     from mlspipe.io import read_mesh
@@ -92,17 +93,24 @@ def quality() -> None:
 
     rows = [["input (noisy)", f"{err(noisy):.5f}", ""]]
     e = mesh_scale(noisy, f)
-    ours = [("ours: mlspipe smooth defaults (σ 2.5 e, 8 it, refined normals, bias correction at 1.6 σ with the "
-             "noise gain)", {}),
+    ours = [("ours: mlspipe smooth defaults (APSS sphere fit, σ 2.5 e, 8 it, refined normals, bias correction "
+             "at 1.6 σ with the noise gain)", {}),
+            ("ours: the same recipe with the constant fit (--method imls)", dict(method="imls")),
             ("ours: defaults without bias correction", dict(bias_correction=False)),
             ("ours: σ 2 e, 5 it, smoothed normals (4 e)", dict(sigma=2 * e, iterations=5, normal_mode="smoothed")),
             ("ours: σ 2 e, 5 it, face normals", dict(sigma=2 * e, iterations=5, normal_mode="faces")),
-            ("ours: σ 2.5 e, 8 it, smoothed normals + bias correction",
+            ("ours: σ 2.5 e, 8 it, smoothed normals + bias correction (IMLS)",
              dict(sigma=2.5 * e, iterations=8, normal_mode="smoothed", bias_correction=True))]
     for label, kw in ours:
         t0 = time.perf_counter()
         out = smooth_arrays(noisy, f, **kw).vertices
         rows.append([label, f"{err(out):.5f}", f"{time.perf_counter() - t0:.2f}"])
+    for seed in seeds:  # the same noise level, other seeds: is seed 1 typical?
+        other = add_noise(v, 0.005, seed=seed)
+        for label, kw in (("defaults", {}), ("constant fit", dict(method="imls"))):
+            t0 = time.perf_counter()
+            out = smooth_arrays(other, f, **kw).vertices
+            rows.append([f"ours: {label}, noise seed {seed}", f"{err(out):.5f}", f"{time.perf_counter() - t0:.2f}"])
     for name, scale in (("laplacian", None), ("taubin", None), ("two_step", None), ("rimls", 4.0), ("rimls", 6.0),
                         ("apss", 4.0), ("apss", 6.0)):
         t0 = time.perf_counter()
@@ -121,11 +129,12 @@ def main(argv=None) -> int:
     ap.add_argument("--million", action="store_true", help="also project a ~1M-vertex sphere (peak memory)")
     ap.add_argument("--skip-speed", action="store_true")
     ap.add_argument("--skip-quality", action="store_true")
+    ap.add_argument("--seeds", default="", help="comma-separated extra noise seeds for the quality table")
     args = ap.parse_args(argv)
     if not args.skip_speed:
         speed(args.levels, args.repeat, args.million)
     if not args.skip_quality:
-        quality()
+        quality([int(x) for x in args.seeds.split(",") if x.strip()])
     return 0
 
 
