@@ -29,9 +29,9 @@ read_points, write_points, read_mesh, write_mesh
 
 __version__ = "0.1.0"
 
-__all__ = ["IMLSSurface", "APSSSurface", "MLSResult", "RIMLSSurface", "rimls_smooth", "smooth", "MLSDeformation", "ImageWarper",
-           "warp_image", "RadiusSearch", "Neighbors", "read_points", "write_points", "read_mesh", "write_mesh",
-           "__version__"]
+__all__ = ["IMLSSurface", "APSSSurface", "MLSResult", "RIMLSSurface", "rimls_smooth", "smooth", "MLSDeformation",
+           "ImageWarper", "warp_image", "RadiusSearch", "Neighbors", "read_points", "write_points", "read_mesh",
+           "write_mesh", "__version__"]
 
 _LAZY = {
     "IMLSSurface": "mlspipe.mls",

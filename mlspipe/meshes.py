@@ -3,9 +3,9 @@
 The main entry point is :func:`smooth`: it takes a mesh as numpy arrays, an
 ``open3d.geometry.TriangleMesh``, a ``pymeshlab.Mesh`` or a
 :class:`~mlspipe.io.TriMesh`, and returns the same kind with every vertex moved
-``iterations`` times by ``v <- v - f(v) grad f(v)``, f being the MLS function of the
-*original* vertices and normals (``docs/derivations.md``). Connectivity is never
-changed.
+``iterations`` times onto the MLS surface of the *original* vertices and normals: by
+``v <- v - f(v) grad f(v)`` when σ is given, onto the sphere fitted at the vertex in
+the automatic mode (``docs/derivations.md``). Connectivity is never changed.
 
 Defaults (:func:`auto_parameters`), measured on the pymeshlab bunny with Gaussian
 noise of 0.5% of the bounding-box diagonal (``docs/meshes.md``):
@@ -382,7 +382,7 @@ def _smooth_rimls(v, f, normals, *, sigma, iterations, normal_mode, cutoff, prog
     normal diffusion or bias correction (both would round the features RIMLS keeps) and
     no tangential relaxation unless asked (it slides vertices across creases)."""
     if bias_correction:
-        raise ValueError("bias_correction is an IMLS option; RIMLS keeps sharp features without it")
+        raise ValueError("bias_correction is an IMLS/APSS option; RIMLS keeps sharp features without it")
     if normal_mode not in ("auto", "file", "faces"):
         raise ValueError(f"method 'rimls' takes normals 'auto', 'file' or 'faces', got {normal_mode!r}")
     mode = ("file" if normals is not None else "faces") if normal_mode == "auto" else normal_mode
@@ -437,7 +437,7 @@ def _smooth_rimls(v, f, normals, *, sigma, iterations, normal_mode, cutoff, prog
 
 
 def _bias_offset(points, normals, *, sigma, noise2, reproject):
-    """The correction of the constant-fit IMLS offset at ``points`` (a smoothed surface).
+    """The correction of the MLS offset at ``points`` (a smoothed surface).
 
     The IMLS surface at width σ lies about σ²H/2 outside a surface of mean curvature H
     (``docs/derivations.md`` §4), and the noisy samples themselves lie s²H outside it on
@@ -619,7 +619,7 @@ def smooth(mesh: Any, *, sigma: float | None = None, iterations: int | None = No
     normal_scale : float, optional
         Length scale of the normal smoothing (default 4 mean edge lengths).
     bias_correction : bool, optional
-        Remove the constant-fit MLS offset on curved parts (default: on for
+        Remove the MLS offset on curved parts, measured on the result (default: on for
         ``refined`` normals only).
     method : {'imls', 'apss', 'rimls'}, optional
         Projection method, a key of :data:`METHODS`: ``imls`` the exercise's constant

@@ -57,7 +57,8 @@ class MLSResult(NamedTuple):
 
 
 class IMLSProjection(NamedTuple):
-    """Result of :meth:`IMLSSurface.project` (field names as in :class:`Projection`).
+    """Result of :meth:`IMLSSurface.project` and :meth:`APSSSurface.project` (field names as in
+    :class:`Projection`).
 
     Attributes
     ----------
@@ -272,7 +273,6 @@ class IMLSSurface(_CellProjected):
     >>> bool(abs(res.value[0] - 0.05) < 1e-2), res.defined.tolist()
     (True, [True])
     """
-
 
     def __call__(self, queries: ArrayLike, *, gradient: bool = True) -> MLSResult:
         """Evaluate f (and grad f) at arbitrary query points.

@@ -73,6 +73,17 @@ def test_spheres_and_planes_are_reproduced_exactly(rng, dim):
     np.testing.assert_allclose(np.linalg.norm(got - centre, axis=1), radius, rtol=0, atol=1e-12)
     imls = IMLSSurface(centre + radius * p, p, sigma=0.3).project(centre + radius * q, iterations=8).positions
     assert np.abs(np.linalg.norm(imls - centre, axis=1) - radius).max() > 1e-3
+    # a nearly flat sphere (R = 1e7, a patch of it): no cancellation in the closest point
+    big = 1e7
+    xy = rng.uniform(-1, 1, (400, 2))
+    lift = -(xy**2).sum(1) / (big + np.sqrt(big**2 - (xy**2).sum(1)))  # the sphere's height, stably
+    nrm = np.c_[xy, big + lift] / big
+    if dim == 3:
+        got = APSSSurface(np.c_[xy, lift], nrm, sigma=0.3).project(np.c_[xy[:20], lift[:20] + 0.05],
+                                                                   iterations=1).positions
+        r2 = (got[:, :2] ** 2).sum(1)
+        height = got[:, 2] + r2 / (big + np.sqrt(big**2 - r2))
+        assert np.abs(height).max() < 1e-12
     # a plane (and the plane fit, spherical = 0) keeps points on it and projects the others onto it
     plane = np.c_[rng.uniform(-1, 1, (800, dim - 1)), np.zeros(800)]
     up = np.tile(np.eye(dim)[-1], (800, 1))
@@ -90,6 +101,10 @@ def test_queries_out_of_reach_stay_put(rng):
     res = surf.project(np.r_[far, p[:3]], iterations=3)
     np.testing.assert_array_equal(res.positions[0], far[0])
     assert res.defined.tolist() == [False, True, True, True]
+    # normals that cancel out around the query (u = 0): no sphere, the query stays put
+    e = np.eye(3)
+    res = APSSSurface(np.r_[e, -e], np.r_[e, -e], sigma=1.0).project(np.zeros((1, 3)), iterations=2)
+    assert not res.defined[0] and np.array_equal(res.positions, np.zeros((1, 3)))
     with pytest.raises(ValueError, match="spherical"):
         APSSSurface(p, p, sigma=0.1, spherical=np.nan)
 
@@ -109,13 +124,16 @@ def test_automatic_smoothing_uses_the_sphere_fit():
 
 
 def test_cli_method_choice(tmp_path):
-    m = make_primitive("sphere", resolution=16)
+    import json
+
     from mlspipe.io import write_mesh
 
+    m = make_primitive("sphere", resolution=16)
     src = tmp_path / "s.ply"
     write_mesh(src, add_noise(m.vertices, 0.01, seed=1), m.faces)
     for method in ("auto", "apss", "imls"):
         out = tmp_path / f"{method}.ply"
-        proc = run_cli("smooth", str(src), "-o", str(out), "--method", method, "--info", str(tmp_path / "i.json"))
-        assert proc.returncode == 0, proc.stderr
-        assert ("APSS" if method != "imls" else "IMLS") in proc.stderr
+        info = tmp_path / f"{method}.json"
+        proc = run_cli("smooth", str(src), "-o", str(out), "--method", method, "--info", str(info))
+        want = "imls" if method == "imls" else "apss"
+        assert json.loads(info.read_text())["method"] == want and want.upper() in proc.stderr

@@ -212,7 +212,7 @@ def run_smooth(args) -> int:
         if mode not in ("auto", "file", "faces"):
             raise ValueError(f"--method rimls takes --normals auto, file or faces, not {args.normals}")
         if bias:
-            raise ValueError("--bias-correction on is an IMLS option; RIMLS keeps sharp features without it")
+            raise ValueError("--bias-correction on is an IMLS/APSS option; RIMLS keeps sharp features without it")
         method_options = rimls_kwargs(args, sigma=None)
         method_options.pop("sigma")
         method_options["normal_filter"] = args.normal_filter == "on"

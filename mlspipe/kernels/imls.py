@@ -270,7 +270,7 @@ def _sphere_step(s0, sg, snx, sny, snz, stx, sty, stz, srr, spherical, inv_s2):
     (Guennebaud and Gross 2007, ``docs/derivations.md`` §5), ``u4`` scaled by
     ``spherical``; then the closest point of that sphere (or plane) to the origin.
     Returns ``(ok, dx, dy, dz)``; ok is False where the fit is undefined (normals that
-    cancel out).
+    cancel out, or x at the centre of the fitted sphere).
     """
     inv = 1.0 / s0
     bx = -stx * inv  # weighted mean of p - x
@@ -291,15 +291,20 @@ def _sphere_step(s0, sg, snx, sny, snz, stx, sty, stz, srr, spherical, inv_s2):
     uu = ux * ux + uy * uy + uz * uz
     if not uu > 0.0:
         return False, 0.0, 0.0, 0.0
-    # a sphere while its radius stays below 1e9 sigma, else the plane u0 + u.y = 0
+    # a sphere while its centre stays within 5e8 sigma, else the plane u0 + u.y = 0
     if abs(u4) > 1e-9 * math.sqrt(uu * inv_s2):
         cx = -0.5 * ux / u4
         cy = -0.5 * uy / u4
         cz = -0.5 * uz / u4
         c2 = cx * cx + cy * cy + cz * cz
-        r2 = c2 - u0 / u4
-        if r2 > 0.0 and c2 > 0.0:
-            s = 1.0 - math.sqrt(r2 / c2)  # the origin's closest sphere point: c (1 - r/|c|)
+        k = u0 / u4  # |c|^2 - r^2
+        r2 = c2 - k  # the weighted mean of |p - c|^2: negative only by rounding
+        if r2 > 0.0:
+            if not c2 > 0.0:
+                return False, 0.0, 0.0, 0.0  # x at the centre: every sphere point is closest
+            # the origin's closest sphere point c (1 - r/|c|), with 1 - r/|c| written
+            # without cancellation for large, flat spheres
+            s = k / (c2 + math.sqrt(c2 * r2))
             return True, cx * s, cy * s, cz * s
     t = -u0 / uu
     return True, t * ux, t * uy, t * uz
@@ -490,7 +495,7 @@ def imls_project_cells(queries: FloatArray, points: FloatArray, normals: FloatAr
                        groups: IntArray | None = None, centres: FloatArray | None = None,
                        shells: int = 16, sphere: bool = False, spherical: float = 1.0
                        ) -> tuple[FloatArray, IntArray, np.ndarray]:
-    r"""Project queries onto the IMLS zero set, several steps per query in one call.
+    r"""Project queries onto the IMLS zero set (or the APSS surface), several steps per query in one call.
 
     Each step is :math:`x \leftarrow x - f(x)\,\nabla f(x)` with f, grad f of
     :func:`imls_csr` (same cut-off test, computed in one fused pass per step:
@@ -549,8 +554,9 @@ def imls_project_cells(queries: FloatArray, points: FloatArray, normals: FloatAr
     done : (m,) int64 ndarray
         Steps made per query.
     status : (m,) int8 ndarray
-        0 all steps made; 1 stopped where f was undefined (no sample within the
-        cut-off: the query stays where it was); 2 moved beyond ``margin``.
+        0 all steps made; 1 stopped where the step was undefined (no sample within
+        the cut-off, or with ``sphere`` no sphere fit: the query stays where it was);
+        2 moved beyond ``margin``.
     """
     q = np.ascontiguousarray(queries, np.float64)
     m, d = q.shape

@@ -4,6 +4,8 @@ from pathlib import Path
 
 from snakemake.utils import validate
 
+from mlspipe.meshes import AUTO_METHOD  # mlspipe is installed beside Snakemake (see below)
+
 
 report: "../report/workflow.rst"
 
@@ -182,7 +184,7 @@ def smooth_args(wildcards):
 
 
 def mesh_results(wildcards):
-    """Our results in the comparison table: the IMLS sweep, then RIMLS if the mesh has it."""
+    """Our results in the comparison table: the sweep (and the automatic run), then RIMLS if the mesh has it."""
     out = [
         f"{RESULTS}/meshes/{wildcards.mesh}/smooth/sigma~{s}_iters~{k}.{mesh_ext()}"
         for s, k in mesh_runs(wildcards.mesh)
@@ -192,9 +194,18 @@ def mesh_results(wildcards):
     return out
 
 
+def smooth_method(sigma):
+    """The projection `mlspipe smooth --method` runs for a sweep value: meshes.method, with
+    auto resolved as the CLI does (the sphere fit without a sigma, the constant fit with one)."""
+    method = config["meshes"]["method"]
+    if method != "auto":
+        return method
+    return AUTO_METHOD if sigma == "auto" else "imls"
+
+
 def compare_args(wildcards, input):
     labels = [
-        f"imls sigma {s}{'' if s == 'auto' else ' edges'}, {k} iterations"
+        f"{smooth_method(s)} sigma {s}{'' if s == 'auto' else ' edges'}, {k} iterations"
         for s, k in mesh_runs(wildcards.mesh)
     ]
     if wildcards.mesh in rimls_mesh_datasets():
