@@ -24,9 +24,9 @@ noise of 0.5% of the bounding-box diagonal (``docs/meshes.md``):
   and noisy samples lie s²H outside it themselves (s the noise per axis); a sphere
   fit has no offset on spheres, but still smooths away detail and sees the
   samples' own offset. The offset is measured by projecting the smoothed mesh
-  onto its own MLS surface at 1.6 σ, taken along the normal, scaled back by (1/1.6)², multiplied by
-  1 + 2s²/σ² (s estimated from the projection distances) and subtracted, clipped
-  to 0.25 σ per vertex (:func:`_bias_offset`).
+  onto its own MLS surface at 1.6 σ, taken along the normal, scaled back by
+  (1/1.6)², multiplied by 1 + 2s²/σ² (s estimated from the projection distances)
+  and subtracted, clipped to 0.25 σ per vertex (:func:`_bias_offset`).
 
 Method registry: :data:`METHODS` maps a name to a projection function with the
 signature of :func:`project_imls`; the sphere fit is ``"apss"``, RIMLS ``"rimls"``.
