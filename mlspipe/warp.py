@@ -311,40 +311,46 @@ def _clip_row(lo, hi, py, x1, y1, slope, left, ylo, yhi, xtop, W):
 #: OpenCV's fixed-point maps: positions in 1/32 px (INTER_BITS = 5)
 _INTER_BITS = 5
 _INTER_TAB = 1 << _INTER_BITS
-_ROUND = 6755399441055744.0  # 1.5 * 2**52: adding and removing it rounds half to even
+_FIXED_MAX = np.float32(2.0**30)  # |position| in 1/32 px clamped to this before int32 conversion
 
 
 @numba.njit(cache=True, error_model="numpy", inline="always")
-def _store_float(map_a, map_b, r, c, x, y):
-    """Float32 maps: map_a = x, map_b = y."""
-    map_a[r, c] = x
-    map_b[r, c] = y
+def _store_fixed(xy, frac, r, c, x, y):
+    """OpenCV's fixed-point pair of float32 ``x, y``, as ``cv2.convertMaps(x, y, CV_16SC2)`` makes it.
 
-
-@numba.njit(cache=True, error_model="numpy", inline="always")
-def _store_fixed(map_a, map_b, r, c, x, y):
-    """OpenCV's fixed-point pair, as ``cv2.convertMaps(x, y, CV_16SC2)`` makes it from float32.
-
-    ``map_a`` is the (H, 2 W) int16 view of the (H, W, 2) integer positions, ``map_b`` the
-    (H, W) uint16 interpolation-table index. The float32 value times 32 (exact) is rounded
-    half to even like cvRound, then split into integer part and fraction.
+    ``xy`` is the (H, 2 W) int16 view of the (H, W, 2) integer positions, ``frac`` the
+    (H, W) uint16 interpolation-table index. The value times 32 (exact in float32) is
+    rounded half to even like cvRound, then split into integer part and fraction.
+    Branch-free float32 arithmetic, so that whole rows vectorise.
     """
-    ix = int((np.float64(np.float32(x)) * _INTER_TAB + _ROUND) - _ROUND)
-    iy = int((np.float64(np.float32(y)) * _INTER_TAB + _ROUND) - _ROUND)
-    map_a[r, 2 * c] = min(max(ix >> _INTER_BITS, -32768), 32767)
-    map_a[r, 2 * c + 1] = min(max(iy >> _INTER_BITS, -32768), 32767)
-    map_b[r, c] = (iy & (_INTER_TAB - 1)) * _INTER_TAB + (ix & (_INTER_TAB - 1))
+    ix = np.int32(min(max(np.rint(x * np.float32(_INTER_TAB)), -_FIXED_MAX), _FIXED_MAX))
+    iy = np.int32(min(max(np.rint(y * np.float32(_INTER_TAB)), -_FIXED_MAX), _FIXED_MAX))
+    xy[r, 2 * c] = min(max(ix >> _INTER_BITS, -32768), 32767)
+    xy[r, 2 * c + 1] = min(max(iy >> _INTER_BITS, -32768), 32767)
+    frac[r, c] = (iy & (_INTER_TAB - 1)) * _INTER_TAB + (ix & (_INTER_TAB - 1))
 
 
 @numba.njit(parallel=True, cache=True, error_model="numpy")
-def _raster_kernel(FXf, FYf, nx, ny, x0, y0, step, row_lo, row_hi, nbands, store, map_a, map_b, count, flipped):
+def _raster_kernel(FXf, FYf, nx, ny, x0, y0, step, row_lo, row_hi, nbands, fixed, map_x, map_y, xy, frac, count,
+                   flipped):
     H, W = count.shape
     for band in numba.prange(nbands):
         r0 = band * H // nbands
         r1 = (band + 1) * H // nbands
         if r1 <= r0:
             continue
-        # each band owns its rows: no triangle yet, not flipped (positions: after the raster)
+        # the float32 positions: into the output maps, or for fixed-point maps into the band's
+        # own buffers (converted at the end, while they are still in cache, in a loop that
+        # vectorises: a scalar conversion per pixel in the short spans costs more)
+        if fixed:
+            sx = np.empty((r1 - r0, W), np.float32)
+            sy = np.empty((r1 - r0, W), np.float32)
+            off = r0
+        else:
+            sx = map_x
+            sy = map_y
+            off = 0
+        # each band owns its rows: no triangle yet, not flipped
         for r in range(r0, r1):
             for c in range(W):
                 count[r, c] = 0
@@ -429,15 +435,24 @@ def _raster_kernel(FXf, FYf, nx, ny, x0, y0, step, row_lo, row_hi, nbands, store
                             c = count[py_i, px_i]
                             if c == 0 or (flipped[py_i, px_i] and not tri_flipped):
                                 px = float(px_i)
-                                store(map_a, map_b, py_i, px_i, rx + mxx * px, ry + myx * px)
+                                sx[py_i - off, px_i] = rx + mxx * px
+                                sy[py_i - off, px_i] = ry + myx * px
                                 flipped[py_i, px_i] = tri_flipped
                             if c < 65535:
                                 count[py_i, px_i] = c + 1
         # pixels no triangle covers: source position -1
-        for r in range(r0, r1):
-            for c in range(W):
-                if count[r, c] == 0:
-                    store(map_a, map_b, r, c, -1.0, -1.0)
+        if fixed:
+            for r in range(r0, r1):
+                for c in range(W):
+                    on = count[r, c] > 0
+                    _store_fixed(xy, frac, r, c, sx[r - off, c] if on else np.float32(-1.0),
+                                 sy[r - off, c] if on else np.float32(-1.0))
+        else:
+            for r in range(r0, r1):
+                for c in range(W):
+                    if count[r, c] == 0:
+                        map_x[r, c] = -1.0
+                        map_y[r, c] = -1.0
 
 
 def exact_inverse(fx: FloatArray, fy: FloatArray, shape: tuple[int, int], *, x0: float, y0: float,
@@ -494,8 +509,14 @@ def exact_inverse(fx: FloatArray, fy: FloatArray, shape: tuple[int, int], *, x0:
         raise ValueError("out: 4 C-contiguous arrays of " + ", ".join(f"{s} {np.dtype(d).name}" for s, d in layout))
     map_a, map_b, count, flipped = out
     nbands = max(1, min(H, 4 * numba.get_num_threads()))
-    _raster_kernel(fx.ravel(), fy.ravel(), nx, ny, float(x0), float(y0), float(step), lo, hi, nbands,
-                   _store_fixed if fixed else _store_float, map_a.reshape(H, -1), map_b, count, flipped)
+    if fixed:
+        floats = (np.empty((0, 0), np.float32),) * 2
+        ints = (map_a.reshape(H, -1), map_b)
+    else:
+        floats = (map_a, map_b)
+        ints = (np.empty((0, 0), np.int16), np.empty((0, 0), np.uint16))
+    _raster_kernel(fx.ravel(), fy.ravel(), nx, ny, float(x0), float(y0), float(step), lo, hi, nbands, fixed,
+                   *floats, *ints, count, flipped)
     return map_a, map_b, count, flipped
 
 
