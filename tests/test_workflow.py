@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import shutil
 import subprocess
 import sys
 from pathlib import Path
@@ -16,8 +17,8 @@ from mlspipe.io import load_field
 SNAKEMAKE = [sys.executable, "-m", "snakemake"]
 
 
-def snakemake(*args, cwd=REPO, check=True):
-    proc = subprocess.run([*SNAKEMAKE, "--snakefile", str(REPO / "Snakefile"), *map(str, args)],
+def snakemake(*args, cwd=REPO, check=True, project=REPO):
+    proc = subprocess.run([*SNAKEMAKE, "--snakefile", str(project / "Snakefile"), *map(str, args)],
                           cwd=cwd, capture_output=True, text=True)
     if check and proc.returncode != 0:
         raise AssertionError(f"snakemake {' '.join(map(str, args))} failed:\n{proc.stdout}\n{proc.stderr}")
@@ -89,6 +90,24 @@ def test_tiny_run_in_a_temporary_directory(tmp_path):
     # a second run has nothing to do
     again = snakemake("--cores", "2", "--configfile", cfg, "--directory", tmp_path, "-n")
     assert "Nothing to be done" in again.stdout + again.stderr
+
+
+def test_a_change_of_mlspipe_code_remakes_results(tmp_path):
+    """Results of an older mlspipe are remade, not kept: the rules carry a hash of the
+    package's sources as a parameter. A copy of the project (whose Snakefile imports its
+    own mlspipe/) makes one file, then has one source file edited."""
+    project = tmp_path / "project"
+    shutil.copytree(REPO, project, ignore=shutil.ignore_patterns(".*", "__pycache__", "*.egg-info", "results"))
+    cfg = write_config(tmp_path / "tiny.yaml", TINY)
+    args = ("--cores", "1", "--configfile", cfg, "--directory", tmp_path / "work", "results/curves/sq/points.csv")
+    snakemake(*args, project=project)
+    again = snakemake(*args, "-n", project=project)
+    assert "Nothing to be done" in again.stdout + again.stderr
+    with open(project / "mlspipe" / "kernels" / "imls.py", "a") as f:
+        f.write("\n# an edit\n")
+    changed = snakemake(*args, "-n", project=project)
+    out = changed.stdout + changed.stderr
+    assert "Nothing to be done" not in out and "Params have changed" in out, out
 
 
 # --- meshes stage ---------------------------------------------------------------------------

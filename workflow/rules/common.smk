@@ -16,6 +16,28 @@ validate(config, schema="../schemas/config.schema.yaml", set_default=True)
 # (the project's .venv), even when that venv is not activated.
 shell.prefix(f'set -euo pipefail; export PATH="{Path(sys.executable).parent}:$PATH"; ')
 
+
+def code_version():
+    """mlspipe's version and a hash of its source files (the package Snakemake imports).
+
+    Every rule carries it as a parameter, so Snakemake's params trigger (on by default)
+    remakes the results of an older mlspipe instead of keeping them: the library's code
+    is not part of a rule's own code, which is all the code trigger sees.
+    """
+    import hashlib
+
+    import mlspipe
+
+    root = Path(mlspipe.__file__).parent
+    digest = hashlib.sha256()
+    for path in sorted(root.rglob("*.py")):
+        for part in (path.relative_to(root).as_posix().encode(), b"\0", path.read_bytes()):
+            digest.update(part)
+    return f"{mlspipe.__version__}+{digest.hexdigest()[:12]}"
+
+
+CODE_VERSION = code_version()
+
 RESULTS = "results"
 LOGS = f"{RESULTS}/logs"
 BENCH = f"{RESULTS}/benchmarks"

@@ -5,6 +5,7 @@ rule generate_curve:
     output:
         points=f"{RESULTS}/curves/{{dataset}}/generated.csv",
     params:
+        code=CODE_VERSION,
         args=generate_args,
     log:
         f"{LOGS}/generate_curve/{{dataset}}.log",
@@ -21,6 +22,8 @@ rule load_points:
         points=curve_source,
     output:
         points=f"{RESULTS}/curves/{{dataset}}/points.csv",
+    params:
+        code=CODE_VERSION,
     log:
         f"{LOGS}/load_points/{{dataset}}.log",
     benchmark:
@@ -37,6 +40,7 @@ rule field:
     output:
         field=f"{RESULTS}/curves/{{dataset}}/field/sigma~{{sigma}}.npz",
     params:
+        code=CODE_VERSION,
         resolution=config["curves"]["resolution"],
         margin=config["curves"]["margin"],
         cutoff=config["curves"]["cutoff"],
@@ -64,6 +68,8 @@ rule plot_field:
             subcategory="{dataset}",
             labels={"dataset": "{dataset}", "sigma": "{sigma}", "figure": "field"},
         ),
+    params:
+        code=CODE_VERSION,
     log:
         f"{LOGS}/plot_field/{{dataset}}_sigma~{{sigma}}.log",
     benchmark:
@@ -86,6 +92,8 @@ rule plot_fields:
             subcategory="{dataset}",
             labels={"dataset": "{dataset}", "sigma": "all", "figure": "sigma sweep"},
         ),
+    params:
+        code=CODE_VERSION,
     log:
         f"{LOGS}/plot_fields/{{dataset}}.log",
     benchmark:

@@ -8,6 +8,7 @@ rule get_mesh:
     output:
         mesh=f"{RESULTS}/meshes/{{mesh}}/clean.{mesh_ext()}",
     params:
+        code=CODE_VERSION,
         source=mesh_source,
         resolution=lambda wc: mesh_datasets()[wc.mesh].get("resolution", 40),
     log:
@@ -27,6 +28,7 @@ rule get_mesh_source:
     output:
         mesh=f"{RESULTS}/meshes/{{mesh}}/source.{mesh_ext()}",
     params:
+        code=CODE_VERSION,
         source=mesh_noisy_source,
     log:
         f"{LOGS}/get_mesh_source/{{mesh}}.log",
@@ -44,6 +46,7 @@ rule add_mesh_noise:
     output:
         mesh=f"{RESULTS}/meshes/{{mesh}}/input.{mesh_ext()}",
     params:
+        code=CODE_VERSION,
         level=mesh_noise,
         seed=lambda wc: mesh_datasets()[wc.mesh].get("seed", 0),
     log:
@@ -63,6 +66,7 @@ rule smooth_mesh:
         mesh=f"{RESULTS}/meshes/{{mesh}}/smooth/sigma~{{msigma}}_iters~{{miters}}.{mesh_ext()}",
         info=f"{RESULTS}/meshes/{{mesh}}/smooth/sigma~{{msigma}}_iters~{{miters}}.json",
     params:
+        code=CODE_VERSION,
         args=smooth_args,
         method=config["meshes"]["method"],
         cutoff=config["meshes"]["cutoff"],
@@ -97,6 +101,7 @@ rule render_smoothing:
             },
         ),
     params:
+        code=CODE_VERSION,
         # against the clean mesh where noise was added, else the displacement from the input
         error=lambda wc, input: (
             f"--error-of {input.clean} --error-kind surface --error-label 'distance to clean / diagonal'"
@@ -133,6 +138,7 @@ rule compare_meshes:
             labels={"mesh": "{mesh}", "sigma": "all", "iterations": "all", "figure": "comparison"},
         ),
     params:
+        code=CODE_VERSION,
         args=compare_args,
         filters=",".join(config["meshes"]["compare"]["filters"]),
         filter_scale=config["meshes"]["compare"]["filter_scale"],

@@ -8,6 +8,7 @@ rule rimls_field:
     output:
         field=f"{RESULTS}/curves/{{dataset}}/rimls/field.npz",
     params:
+        code=CODE_VERSION,
         args=rimls_curve_args,
         resolution=config["curves"]["resolution"],
         margin=config["curves"]["margin"],
@@ -37,6 +38,8 @@ rule rimls_compare_figure:
             subcategory="{dataset}",
             labels={"dataset": "{dataset}", "figure": "IMLS | RIMLS"},
         ),
+    params:
+        code=CODE_VERSION,
     log:
         f"{LOGS}/rimls_compare_figure/{{dataset}}.log",
     benchmark:
@@ -59,6 +62,7 @@ rule rimls_smooth_mesh:
         mesh=f"{RESULTS}/meshes/{{mesh}}/rimls/smooth.{mesh_ext()}",
         info=f"{RESULTS}/meshes/{{mesh}}/rimls/smooth.json",
     params:
+        code=CODE_VERSION,
         args=rimls_mesh_args,
         cutoff=config["meshes"]["cutoff"],
     threads: 2
@@ -87,6 +91,7 @@ rule render_rimls_smoothing:
             labels={"mesh": "{mesh}", "figure": "render"},
         ),
     params:
+        code=CODE_VERSION,
         error=lambda wc, input: (
             f"--error-of {input.clean} --error-kind surface --error-label 'distance to clean / diagonal'"
             if mesh_has_truth(wc)

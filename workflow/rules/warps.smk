@@ -5,6 +5,7 @@ rule make_image:
     output:
         image=f"{RESULTS}/warps/images/{{image}}.png",
     params:
+        code=CODE_VERSION,
         args=make_image_args,
     log:
         f"{LOGS}/make_image/{{image}}.log",
@@ -29,6 +30,7 @@ rule warp:
             labels={"image": "{image}", "handles": "{handles}", "method": "{method}"},
         ),
     params:
+        code=CODE_VERSION,
         options=warp_options(),
     threads: 2
     log:
@@ -56,6 +58,7 @@ rule warp_figure:
             labels={"image": "{image}", "handles": "{handles}", "method": "all"},
         ),
     params:
+        code=CODE_VERSION,
         warped=warp_figure_args,
         options=warp_options(),
     log:
