@@ -508,7 +508,8 @@ def exact_inverse(fx: FloatArray, fy: FloatArray, shape: tuple[int, int], *, x0:
                             for a, (s, d) in zip(out, layout)):
         raise ValueError("out: 4 C-contiguous arrays of " + ", ".join(f"{s} {np.dtype(d).name}" for s, d in layout))
     map_a, map_b, count, flipped = out
-    nbands = max(1, min(H, 4 * numba.get_num_threads()))
+    # bands of at most 64 rows: their float32 buffers (fixed=True) stay in cache and small
+    nbands = max(1, min(H, max(4 * numba.get_num_threads(), -(-H // 64))))
     if fixed:
         floats = (np.empty((0, 0), np.float32),) * 2
         ints = (map_a.reshape(H, -1), map_b)
