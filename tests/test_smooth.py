@@ -139,6 +139,17 @@ def test_isolated_mesh_vertex_is_not_moved():
     assert np.isfinite(res.vertices).all() and np.isfinite(res.normals).all()
 
 
+def test_mean_edge_length_counts_each_edge_once(rng):
+    # two triangles of the unit square: four sides of length 1 and the diagonal, once each
+    square = np.array([[0.0, 0, 0], [1, 0, 0], [1, 1, 0], [0, 1, 0]])
+    assert mean_edge_length(square, [[0, 1, 2], [0, 2, 3]]) == pytest.approx((4 + np.sqrt(2)) / 5, rel=1e-15)
+    # a random mesh against a loop over a set of edges
+    m, _ = noisy_primitive("sphere", resolution=9, noise=0.05, seed=4)
+    edges = {tuple(sorted((int(a), int(b)))) for t in m.faces for a, b in zip(t, np.roll(t, -1))}
+    ref = np.mean([np.linalg.norm(m.vertices[a] - m.vertices[b]) for a, b in edges])
+    assert mean_edge_length(m.vertices, m.faces) == pytest.approx(ref, rel=1e-12)
+
+
 def test_projection_2d_and_edge_cases(rng):
     t = np.linspace(0, 2 * np.pi, 300, endpoint=False)
     c = np.c_[np.cos(t), np.sin(t)]
