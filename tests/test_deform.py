@@ -81,6 +81,22 @@ def test_matches_brute_force(rng, handles, method, alpha):
 
 
 @pytest.mark.parametrize("method", METHODS)
+@pytest.mark.parametrize("alpha", [1.0, 2.0, 0.7])
+def test_direct_path_equals_the_coefficient_path(rng, handles, method, alpha):
+    """deform() with point handles sums the targets in directly (two passes over the handles);
+    the precomputation goes through per-handle coefficients. Same map, to rounding, also on
+    handles, next to them, at the centroid and far away (those points need the limits)."""
+    p, q = handles
+    v = np.concatenate([rng.uniform(-50, 250, (2000, 2)), p, p + 1e-7, p - 1e-13,
+                        [p.mean(axis=0)], rng.uniform(-1e6, 1e6, (20, 2))])
+    direct = deform(v, p, q, method=method, alpha=alpha)
+    coef = MLSCoefficients(v, p, method=method, alpha=alpha).apply(q)
+    assert np.isfinite(direct).all()
+    np.testing.assert_allclose(direct, coef, rtol=1e-11, atol=1e-9)
+    np.testing.assert_array_equal(direct[2000:2000 + len(p)], q)
+
+
+@pytest.mark.parametrize("method", METHODS)
 def test_handles_map_exactly_and_identity(rng, handles, method):
     p, q = handles
     # f(p_i) = q_i exactly, from the fused path and from the precomputation

@@ -628,6 +628,146 @@ def _deform_kernel(V, P, Q, n_pts, method, alpha, nchunks, out):
             _block_apply(CR, CI, OM, DN, zero, zero, nb, Q, method, out, i0, R[0], R[1], R[2], R[3])
 
 
+@numba.njit(cache=True, error_model="numpy")
+def _block_direct(V, i0, nb, P, Q, method, alpha, Wk, R, out, flag):
+    """f at points V[i0:i0+nb] straight from the targets (point handles only): two passes
+    over the handles, no per-handle coefficients. With ``S = sum_k w_k q_k conj(p_k - p*)``
+    in complex numbers, similarity is ``S d / mu + q*`` and rigid ``|d| S d / |S d| + q*``
+    (the module docstring's sums, with the targets put in); affine uses the real 2x2
+    moments. Points that need a limit or the similarity fallback are flagged, for the
+    coefficient path. Wk (K, B) and R (16, B) are scratch."""
+    K = P.shape[0]
+    vx = R[0]
+    vy = R[1]
+    tot = R[2]
+    spx = R[3]
+    spy = R[4]
+    sqx = R[5]
+    sqy = R[6]
+    minr2 = R[7]
+    s0 = R[8]   # similarity, rigid: S (real, imaginary); affine: sum w hx qx, sum w hx qy
+    s1 = R[9]
+    s2 = R[10]  # affine: sum w hy qx, sum w hy qy
+    s3 = R[11]
+    m00 = R[12]
+    m01 = R[13]
+    m11 = R[14]
+    for b in range(nb):
+        vx[b] = V[i0 + b, 0]
+        vy[b] = V[i0 + b, 1]
+        tot[b] = 0.0
+        spx[b] = 0.0
+        spy[b] = 0.0
+        sqx[b] = 0.0
+        sqy[b] = 0.0
+        minr2[b] = np.inf
+        s0[b] = 0.0
+        s1[b] = 0.0
+        s2[b] = 0.0
+        s3[b] = 0.0
+        m00[b] = 0.0
+        m01[b] = 0.0
+        m11[b] = 0.0
+    for k in range(K):
+        px = P[k, 0]
+        py = P[k, 1]
+        qx = Q[k, 0]
+        qy = Q[k, 1]
+        for b in range(nb):
+            ex = px - vx[b]
+            ey = py - vy[b]
+            r2 = ex * ex + ey * ey
+            minr2[b] = min(minr2[b], r2)
+            if alpha == 1.0:
+                w = 1.0 / max(r2, _TINY)
+            elif alpha == 2.0:
+                r2 = max(r2, _TINY)
+                w = 1.0 / (r2 * r2)
+            else:
+                w = max(r2, _TINY) ** (-alpha)
+            Wk[k, b] = w
+            tot[b] += w
+            spx[b] += w * px
+            spy[b] += w * py
+            sqx[b] += w * qx
+            sqy[b] += w * qy
+    for b in range(nb):
+        inv = 1.0 / tot[b]
+        spx[b] *= inv
+        spy[b] *= inv
+        sqx[b] *= inv
+        sqy[b] *= inv
+        flag[i0 + b] = minr2[b] <= _SNAP2 or not (math.isfinite(inv) and inv > 0.0 and math.isfinite(spx[b])
+                                                   and math.isfinite(spy[b]))
+    for k in range(K):
+        px = P[k, 0]
+        py = P[k, 1]
+        qx = Q[k, 0]
+        qy = Q[k, 1]
+        for b in range(nb):
+            w = Wk[k, b]
+            hx = w * (px - spx[b])
+            hy = w * (py - spy[b])
+            if method == 0:
+                s0[b] += hx * qx
+                s1[b] += hx * qy
+                s2[b] += hy * qx
+                s3[b] += hy * qy
+            else:
+                s0[b] += qx * hx + qy * hy
+                s1[b] += qy * hx - qx * hy
+            m00[b] += hx * (px - spx[b])
+            m01[b] += hx * (py - spy[b])
+            m11[b] += hy * (py - spy[b])
+    for b in range(nb):
+        dx = vx[b] - spx[b]
+        dy = vy[b] - spy[b]
+        mu = m00[b] + m11[b]
+        if method == 0:
+            det = m00[b] * m11[b] - m01[b] * m01[b]
+            if not (det > 1e-13 * mu * mu and mu > 0.0):
+                flag[i0 + b] = True
+                det = 1.0
+            ex = (dx * m11[b] - dy * m01[b]) / det
+            ey = (-dx * m01[b] + dy * m00[b]) / det
+            fx = ex * s0[b] + ey * s2[b] + sqx[b]
+            fy = ex * s1[b] + ey * s3[b] + sqy[b]
+        else:
+            gx = s0[b] * dx - s1[b] * dy
+            gy = s0[b] * dy + s1[b] * dx
+            if method == 1:
+                if not mu > 0.0:
+                    flag[i0 + b] = True
+                    mu = 1.0
+                fx = gx / mu + sqx[b]
+                fy = gy / mu + sqy[b]
+            else:
+                nf = math.sqrt(gx * gx + gy * gy)
+                nd = math.sqrt(dx * dx + dy * dy)
+                if nf > 0.0 and nd > 0.0 and math.isfinite(nf):
+                    sc = nd / nf
+                    fx = gx * sc + sqx[b]
+                    fy = gy * sc + sqy[b]
+                else:
+                    fx = sqx[b]
+                    fy = sqy[b]
+        out[i0 + b, 0] = fx
+        out[i0 + b, 1] = fy
+
+
+@numba.njit(parallel=True, cache=True, error_model="numpy")
+def _direct_kernel(V, P, Q, method, alpha, nchunks, out, flag):
+    m = V.shape[0]
+    K = P.shape[0]
+    nblocks = (m + _B - 1) // _B
+    for c in numba.prange(nchunks):
+        Wk = np.empty((K, _B))
+        R = np.empty((16, _B))
+        for blk in range(c * nblocks // nchunks, (c + 1) * nblocks // nchunks):
+            i0 = np.int64(blk) * _B
+            _block_direct(V, i0, np.int64(min(_B, m - i0)), P, Q, method, alpha, Wk, R, out, flag)
+
+
 def _nchunks(m: int) -> int:
     """Work units of the parallel loops (each allocates its scratch once)."""
     return max(1, min((m + _B - 1) // _B, 8 * numba.get_num_threads()))
@@ -668,10 +808,22 @@ def deform(v: FloatArray, p: FloatArray, q: FloatArray, *, method: str = "rigid"
     P = control_points(p, p_segments)
     Q = control_points(q, q_segments)
     V = np.ascontiguousarray(v, np.float64)
+    n_pts = np.asarray(p).reshape(-1, 2).shape[0]
     out = np.empty((V.shape[0], 2))
-    if V.shape[0]:
-        _deform_kernel(V, P, Q, np.asarray(p).reshape(-1, 2).shape[0], _CODE[method], float(alpha),
-                       _nchunks(V.shape[0]), out)
+    if not V.shape[0]:
+        return out
+    if n_pts < P.shape[0]:  # segments: through their coefficients
+        _deform_kernel(V, P, Q, n_pts, _CODE[method], float(alpha), _nchunks(V.shape[0]), out)
+        return out
+    # point handles: straight from the targets (about twice as fast), then the points that
+    # need a limit or a fallback again through the coefficients
+    flag = np.empty(V.shape[0], np.bool_)
+    _direct_kernel(V, P, Q, _CODE[method], float(alpha), _nchunks(V.shape[0]), out, flag)
+    redo = np.flatnonzero(flag)
+    if redo.size:
+        sub = np.empty((redo.size, 2))
+        _deform_kernel(V[redo], P, Q, n_pts, _CODE[method], float(alpha), _nchunks(redo.size), sub)
+        out[redo] = sub
     return out
 
 
