@@ -29,6 +29,11 @@ rigid
 Because :math:`\sum_k u_k = 0` every method is linear in the targets (rigid up to the
 final normalisation), which is what the precomputation uses: everything that does not
 depend on :math:`q` is computed once per evaluation point (:class:`MLSCoefficients`).
+Without a precomputation and with point handles only, :func:`deform` sums the targets in
+directly: with :math:`S = \sum_k w_k q_k \overline{\hat p_k}`, similarity is
+:math:`S d / \mu_s + q^*` and rigid :math:`|d|\, S d / |S d| + q^*` (two passes over the
+handles, no per-handle coefficients); the points that need one of the limits below go
+through the coefficients.
 
 Limits (never NaN): a point within ``SNAP`` of a point handle maps to its target; a
 point on a segment handle maps to the matching point of the target segment; in rigid,
