@@ -365,6 +365,17 @@ def _scalar_column(vx, vy, P, n_pts, alpha, method, omega, u, a, cc, CR, CI, OM,
     return method == 0  # affine fell back to similarity
 
 
+@numba.njit(cache=True, error_model="numpy", inline="always")
+def _weight(r2, alpha):
+    """A point handle's weight ``|p - v|^(-2 alpha)`` from ``r2 = |p - v|^2`` (finite at 0)."""
+    if alpha == 1.0:
+        return 1.0 / max(r2, _TINY)
+    if alpha == 2.0:
+        r2 = max(r2, _TINY)
+        return 1.0 / (r2 * r2)
+    return max(r2, _TINY) ** (-alpha)
+
+
 @numba.njit(cache=True, error_model="numpy")
 def _block_coefficients(V, i0, nb, P, n_pts, alpha, method, CR, CI, OM, DN, j0, jo, U0, U1, R, fix,
                         omega, u, a, cc):
@@ -403,28 +414,12 @@ def _block_coefficients(V, i0, nb, P, n_pts, alpha, method, CR, CI, OM, DN, j0, 
     for k in range(n_pts):
         px = P[k, 0]
         py = P[k, 1]
-        if alpha == 1.0:
-            for b in range(nb):
-                ex = px - vx[b]
-                ey = py - vy[b]
-                r2 = ex * ex + ey * ey
-                minr2[b] = min(minr2[b], r2)
-                U0[k, b] = 1.0 / max(r2, _TINY)
-        elif alpha == 2.0:
-            for b in range(nb):
-                ex = px - vx[b]
-                ey = py - vy[b]
-                r2 = ex * ex + ey * ey
-                minr2[b] = min(minr2[b], r2)
-                r2 = max(r2, _TINY)
-                U0[k, b] = 1.0 / (r2 * r2)
-        else:
-            for b in range(nb):
-                ex = px - vx[b]
-                ey = py - vy[b]
-                r2 = ex * ex + ey * ey
-                minr2[b] = min(minr2[b], r2)
-                U0[k, b] = max(r2, _TINY) ** (-alpha)
+        for b in range(nb):
+            ex = px - vx[b]
+            ey = py - vy[b]
+            r2 = ex * ex + ey * ey
+            minr2[b] = min(minr2[b], r2)
+            U0[k, b] = _weight(r2, alpha)
     # segment integrals: U0[ka] = d00, U1[ka] = d01, U0[ka+1] = d11
     for j in range(nseg):
         ka = n_pts + 2 * j
@@ -683,13 +678,7 @@ def _block_direct(V, i0, nb, P, Q, method, alpha, Wk, R, out, flag):
             ey = py - vy[b]
             r2 = ex * ex + ey * ey
             minr2[b] = min(minr2[b], r2)
-            if alpha == 1.0:
-                w = 1.0 / max(r2, _TINY)
-            elif alpha == 2.0:
-                r2 = max(r2, _TINY)
-                w = 1.0 / (r2 * r2)
-            else:
-                w = max(r2, _TINY) ** (-alpha)
+            w = _weight(r2, alpha)
             Wk[k, b] = w
             tot[b] += w
             spx[b] += w * px
