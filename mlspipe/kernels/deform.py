@@ -285,6 +285,19 @@ def _node(vx, vy, P, n_pts, alpha, omega, u):
     return False, psx, psy, vx - psx, vy - psy
 
 
+@numba.njit(cache=True, error_model="numpy", inline="always")
+def _affine_factor(dx, dy, m00, m01, m11):
+    """``(ok, ex, ey)``: the row vector d times M^-1, M = [[m00, m01], [m01, m11]] the affine
+    moments; ok is False where M is numerically singular (that point then takes the
+    similarity map), and (ex, ey) are then finite but meaningless."""
+    mu = m00 + m11
+    det = m00 * m11 - m01 * m01
+    ok = det > 1e-13 * mu * mu and mu > 0.0
+    if not ok:
+        det = 1.0
+    return ok, (dx * m11 - dy * m01) / det, (-dx * m01 + dy * m00) / det
+
+
 @numba.njit(cache=True, error_model="numpy")
 def _coefficients(P, psx, psy, dx, dy, u, method, a_out, c_out):
     """Per-control-point coefficients at one point (not on a handle).
@@ -306,11 +319,8 @@ def _coefficients(P, psx, psy, dx, dy, u, method, a_out, c_out):
         m11 += u[k, 1] * hy
     mu = m00 + m11
     if method == 0:
-        det = m00 * m11 - m01 * m01
-        if det > 1e-13 * mu * mu and mu > 0.0:
-            # row vector d times M^-1 (M symmetric)
-            ex = (dx * m11 - dy * m01) / det
-            ey = (-dx * m01 + dy * m00) / det
+        ok, ex, ey = _affine_factor(dx, dy, m00, m01, m11)
+        if ok:
             for k in range(K):
                 a_out[k] = ex * u[k, 0] + ey * u[k, 1]
             return True
@@ -515,12 +525,9 @@ def _block_coefficients(V, i0, nb, P, n_pts, alpha, method, CR, CI, OM, DN, j0, 
         dy = vy[b] - sy[b]
         mu = m00[b] + m11[b]
         if method == 0:
-            det = m00[b] * m11[b] - m01[b] * m01[b]
-            if not (det > 1e-13 * mu * mu and mu > 0.0):
+            ok, ex, ey = _affine_factor(dx, dy, m00[b], m01[b], m11[b])
+            if not ok:
                 fix[b] = True
-                det = 1.0
-            ex = (dx * m11[b] - dy * m01[b]) / det
-            ey = (-dx * m01[b] + dy * m00[b]) / det
             m00[b] = ex
             m01[b] = ey
         elif method == 1:
@@ -718,12 +725,9 @@ def _block_direct(V, i0, nb, P, Q, method, alpha, Wk, R, out, flag):
         dy = vy[b] - spy[b]
         mu = m00[b] + m11[b]
         if method == 0:
-            det = m00[b] * m11[b] - m01[b] * m01[b]
-            if not (det > 1e-13 * mu * mu and mu > 0.0):
+            ok, ex, ey = _affine_factor(dx, dy, m00[b], m01[b], m11[b])
+            if not ok:
                 flag[i0 + b] = True
-                det = 1.0
-            ex = (dx * m11[b] - dy * m01[b]) / det
-            ey = (-dx * m01[b] + dy * m00[b]) / det
             fx = ex * s0[b] + ey * s2[b] + sqx[b]
             fy = ex * s1[b] + ey * s3[b] + sqy[b]
         else:
