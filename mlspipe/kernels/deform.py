@@ -567,6 +567,17 @@ def _block_coefficients(V, i0, nb, P, n_pts, alpha, method, CR, CI, OM, DN, j0, 
     return fallback
 
 
+@numba.njit(cache=True, error_model="numpy", inline="always")
+def _rigid(fx, fy, nd, qx, qy):
+    """Rigid's final step: ``|d| vec f / |vec f| + q*`` from ``vec f``, ``nd = |d|`` and q*;
+    q* itself where vec f or d is 0 (the 0/0 limit) or |vec f| overflows."""
+    nf = math.sqrt(fx * fx + fy * fy)
+    if nf > 0.0 and nd > 0.0 and math.isfinite(nf):
+        s = nd / nf
+        return fx * s + qx, fy * s + qy
+    return qx, qy
+
+
 @numba.njit(cache=True, error_model="numpy", fastmath=_FAST)
 def _block_apply(CR, CI, OM, DN, j0, jo, nb, Q, method, out, i0, fx, fy, gx, gy):
     """f at points i0..i0+nb from the coefficient columns j0.. (OM: jo..); fx.. are (B,) scratch."""
@@ -593,15 +604,7 @@ def _block_apply(CR, CI, OM, DN, j0, jo, nb, Q, method, out, i0, fx, fy, gx, gy)
                 gx[b] += w * qx
                 gy[b] += w * qy
         for b in range(nb):
-            nf = math.sqrt(fx[b] * fx[b] + fy[b] * fy[b])
-            nd = DN[j0 + b]
-            if nf > 0.0 and nd > 0.0 and math.isfinite(nf):
-                s = nd / nf
-                out[i0 + b, 0] = fx[b] * s + gx[b]
-                out[i0 + b, 1] = fy[b] * s + gy[b]
-            else:
-                out[i0 + b, 0] = gx[b]
-                out[i0 + b, 1] = gy[b]
+            out[i0 + b, 0], out[i0 + b, 1] = _rigid(fx[b], fy[b], DN[j0 + b], gx[b], gy[b])
     else:
         for b in range(nb):
             out[i0 + b, 0] = fx[b]
@@ -740,15 +743,7 @@ def _block_direct(V, i0, nb, P, Q, method, alpha, Wk, R, out, flag):
                 fx = gx / mu + sqx[b]
                 fy = gy / mu + sqy[b]
             else:
-                nf = math.sqrt(gx * gx + gy * gy)
-                nd = math.sqrt(dx * dx + dy * dy)
-                if nf > 0.0 and nd > 0.0 and math.isfinite(nf):
-                    sc = nd / nf
-                    fx = gx * sc + sqx[b]
-                    fy = gy * sc + sqy[b]
-                else:
-                    fx = sqx[b]
-                    fy = sqy[b]
+                fx, fy = _rigid(gx, gy, math.sqrt(dx * dx + dy * dy), sqx[b], sqy[b])
         out[i0 + b, 0] = fx
         out[i0 + b, 1] = fy
 
