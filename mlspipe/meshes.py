@@ -42,6 +42,7 @@ import numpy as np
 
 from ._typing import ArrayLike, FloatArray
 from .io import TriMesh
+from .kernels import mesh as _mesh
 
 __all__ = ["MeshArrays", "SmoothResult", "as_arrays", "like", "mean_edge_length", "mesh_scale", "vertex_normals",
            "diffuse_normals", "auto_parameters", "smooth", "smooth_arrays", "project_imls", "project_apss",
@@ -204,13 +205,13 @@ def vertex_normals(vertices: ArrayLike, faces: ArrayLike) -> tuple[FloatArray, n
     valid : (n,) bool ndarray
         Where the normal is defined.
     """
-    v = np.asarray(vertices, np.float64)
-    f = np.asarray(faces, np.int64).reshape(-1, 3)
-    fn = np.cross(v[f[:, 1]] - v[f[:, 0]], v[f[:, 2]] - v[f[:, 0]]) if f.size else np.zeros((0, 3))
-    n = np.zeros_like(v)
-    for k in range(3):
-        for a in range(3):
-            n[:, a] += np.bincount(f[:, k], fn[:, a], minlength=len(v)) if f.size else 0.0
+    v = np.ascontiguousarray(vertices, np.float64)
+    f = np.ascontiguousarray(np.asarray(faces, np.int64).reshape(-1, 3))
+    if f.size and (f.min() < 0 or f.max() >= len(v)):
+        raise ValueError(f"faces must index the {len(v)} vertices, got indices {f.min()}..{f.max()}")
+    n = np.zeros((len(v), 3))
+    if f.size:
+        _mesh.area_weighted_normal_sums(v, f, n)
     length = np.linalg.norm(n, axis=1)
     valid = length > 0
     n[valid] /= length[valid, None]
@@ -220,12 +221,17 @@ def vertex_normals(vertices: ArrayLike, faces: ArrayLike) -> tuple[FloatArray, n
 def _adjacency(n: int, faces: np.ndarray):
     import scipy.sparse as sp
 
-    f = faces
-    rows = np.concatenate([f[:, 0], f[:, 1], f[:, 2], f[:, 1], f[:, 2], f[:, 0]])
-    cols = np.concatenate([f[:, 1], f[:, 2], f[:, 0], f[:, 0], f[:, 1], f[:, 2]])
-    a = sp.csr_matrix((np.ones(rows.size), (rows, cols)), shape=(n, n))
-    a.data[:] = 1.0  # duplicates (an edge shared by two faces) count once
-    return a + sp.identity(n, format="csr")
+    # the 1-ring and the vertex itself, each pair once (an edge shared by two faces counts
+    # once): one int64 key row * n + col per directed pair, deduplicated by a sort, is
+    # already CSR order (4x faster than scipy's COO conversion with duplicates)
+    f = faces.ravel()
+    g = np.roll(faces, -1, axis=1).ravel()
+    own = np.arange(n)
+    key = np.sort(np.concatenate([f * n + g, g * n + f, own * n + own]))
+    rows, cols = np.divmod(key[np.r_[True, key[1:] != key[:-1]]], n)
+    indptr = np.zeros(n + 1, np.int64)
+    np.cumsum(np.bincount(rows, minlength=n), out=indptr[1:])
+    return sp.csr_matrix((np.ones(cols.size), cols, indptr), shape=(n, n))
 
 
 def diffuse_normals(normals: ArrayLike, faces: ArrayLike, *, scale: float, mean_edge: float,

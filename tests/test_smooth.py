@@ -139,6 +139,26 @@ def test_isolated_mesh_vertex_is_not_moved():
     assert np.isfinite(res.vertices).all() and np.isfinite(res.normals).all()
 
 
+def test_vertex_normals_against_a_loop_and_the_sphere():
+    m = make_primitive("sphere", resolution=24)
+    n, ok = vertex_normals(m.vertices, m.faces)
+    # area-weighted face normals summed per vertex, by a plain loop
+    ref = np.zeros_like(m.vertices)
+    for a, b, c in m.faces:
+        ref[[a, b, c]] += np.cross(m.vertices[b] - m.vertices[a], m.vertices[c] - m.vertices[a])
+    ref /= np.linalg.norm(ref, axis=1, keepdims=True)
+    assert ok.all()
+    np.testing.assert_allclose(n, ref, atol=1e-12)
+    # on a sphere about the origin they point outwards, within a few degrees at this resolution
+    radial = m.vertices / np.linalg.norm(m.vertices, axis=1, keepdims=True)
+    assert np.degrees(np.arccos(np.clip((n * radial).sum(axis=1), -1, 1))).max() < 3
+    # a vertex of no face, and bad indices
+    n2, ok2 = vertex_normals(np.r_[m.vertices, [[5.0, 5, 5]]], m.faces)
+    assert not ok2[-1] and (n2[-1] == 0).all() and ok2[:-1].all()
+    with pytest.raises(ValueError, match="faces must index"):
+        vertex_normals(m.vertices, np.r_[m.faces, [[0, 1, len(m.vertices)]]])
+
+
 def test_mean_edge_length_counts_each_edge_once(rng):
     # two triangles of the unit square: four sides of length 1 and the diagonal, once each
     square = np.array([[0.0, 0, 0], [1, 0, 0], [1, 1, 0], [0, 1, 0]])

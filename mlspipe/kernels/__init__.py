@@ -10,6 +10,8 @@ rimls
     per-sample radius, a bilateral normal filter.
 cellgrid
     Counting-sorted uniform cell grid and exact k-nearest-neighbour distances.
+mesh
+    Sums over a triangle mesh's faces per vertex (area-weighted normals).
 deform
     MLS image deformation (Schaefer et al. 2006): affine, similarity, rigid maps of
     point and line-segment handles, with the precomputation for fixed source handles.
