@@ -218,15 +218,16 @@ def vertex_normals(vertices: ArrayLike, faces: ArrayLike) -> tuple[FloatArray, n
     return n, valid
 
 
-def _adjacency(n: int, faces: np.ndarray):
+def _adjacency(n: int, faces: np.ndarray, *, itself: bool = True):
+    """(n, n) CSR matrix of ones: each vertex's 1-ring, and with ``itself`` the vertex."""
     import scipy.sparse as sp
 
-    # the 1-ring and the vertex itself, each pair once (an edge shared by two faces counts
-    # once): one int64 key row * n + col per directed pair, deduplicated by a sort, is
-    # already CSR order (4x faster than scipy's COO conversion with duplicates)
+    # each pair once (an edge shared by two faces counts once): one int64 key row * n + col
+    # per directed pair, deduplicated by a sort, is already CSR order (about 2x faster
+    # than scipy's COO conversion with duplicates)
     f = faces.ravel()
     g = np.roll(faces, -1, axis=1).ravel()
-    own = np.arange(n)
+    own = np.arange(n) if itself else np.zeros(0, np.int64)
     key = np.sort(np.concatenate([f * n + g, g * n + f, own * n + own]))
     rows, cols = np.divmod(key[np.r_[True, key[1:] != key[:-1]]], n)
     indptr = np.zeros(n + 1, np.int64)
@@ -358,13 +359,8 @@ def _relax_tangentially(vertices, faces, movable, *, rounds, weight, reproject):
     tangential part of (mean of its neighbours - itself), then projects it onto the
     MLS surface again (``reproject``), so the surface itself is not smoothed further.
     """
-    import scipy.sparse as sp
-
     n = len(vertices)
-    i = np.concatenate([faces[:, 0], faces[:, 1], faces[:, 2], faces[:, 1], faces[:, 2], faces[:, 0]])
-    j = np.concatenate([faces[:, 1], faces[:, 2], faces[:, 0], faces[:, 0], faces[:, 1], faces[:, 2]])
-    adj = sp.csr_matrix((np.ones(i.size), (i, j)), shape=(n, n))
-    adj.data[:] = 1.0                                   # each neighbour once (edges are shared)
+    adj = _adjacency(n, faces, itself=False)
     degree = np.asarray(adj.sum(axis=1)).ravel()
     has = degree > 0
     out = vertices.copy()

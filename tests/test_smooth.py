@@ -159,6 +159,16 @@ def test_vertex_normals_against_a_loop_and_the_sphere():
         vertex_normals(m.vertices, np.r_[m.faces, [[0, 1, len(m.vertices)]]])
 
 
+def test_adjacency_holds_each_1_ring_pair_once():
+    from mlspipe.meshes import _adjacency
+
+    faces = np.array([[0, 1, 2], [0, 2, 3]])  # the diagonal 0-2 is shared
+    ring = np.array([[0, 1, 1, 1], [1, 0, 1, 0], [1, 1, 0, 1], [1, 0, 1, 0]], float)
+    np.testing.assert_array_equal(_adjacency(4, faces, itself=False).toarray(), ring)
+    np.testing.assert_array_equal(_adjacency(5, faces).toarray()[:4, :4], ring + np.eye(4))
+    assert _adjacency(5, faces)[4, 4] == 1  # a vertex of no face: itself only
+
+
 def test_mean_edge_length_counts_each_edge_once(rng):
     # two triangles of the unit square: four sides of length 1 and the diagonal, once each
     square = np.array([[0.0, 0, 0], [1, 0, 0], [1, 1, 0], [0, 1, 0]])
