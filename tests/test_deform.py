@@ -80,17 +80,65 @@ def test_matches_brute_force(rng, handles, method, alpha):
     np.testing.assert_allclose(coef.apply(q), ref, atol=1e-7, rtol=0)
 
 
+def exact_map(x, p, q, method, alpha):
+    """The paper's map at one point in exact rational arithmetic (integer alpha), rounded once
+    at the end (rigid: its final normalisation in float64)."""
+    from fractions import Fraction as Fr
+
+    x = [Fr(float(t)) for t in x]
+    P = [[Fr(float(t)) for t in r] for r in p]
+    Q = [[Fr(float(t)) for t in r] for r in q]
+    n = len(P)
+    w = [1 / ((P[i][0] - x[0]) ** 2 + (P[i][1] - x[1]) ** 2) ** int(alpha) for i in range(n)]
+    ps = [sum(w[i] * P[i][c] for i in range(n)) / sum(w) for c in (0, 1)]
+    qs = [sum(w[i] * Q[i][c] for i in range(n)) / sum(w) for c in (0, 1)]
+    ph = [[P[i][c] - ps[c] for c in (0, 1)] for i in range(n)]
+    qh = [[Q[i][c] - qs[c] for c in (0, 1)] for i in range(n)]
+    d = [x[0] - ps[0], x[1] - ps[1]]
+    if method == "affine":
+        M = [[sum(w[i] * ph[i][a] * ph[i][b] for i in range(n)) for b in (0, 1)] for a in (0, 1)]
+        B = [[sum(w[i] * ph[i][a] * qh[i][b] for i in range(n)) for b in (0, 1)] for a in (0, 1)]
+        det = M[0][0] * M[1][1] - M[0][1] * M[1][0]
+        e = [(d[0] * M[1][1] - d[1] * M[1][0]) / det, (-d[0] * M[0][1] + d[1] * M[0][0]) / det]
+        return np.array([float(e[0] * B[0][c] + e[1] * B[1][c] + qs[c]) for c in (0, 1)])
+    sr = sum(w[i] * (qh[i][0] * ph[i][0] + qh[i][1] * ph[i][1]) for i in range(n))
+    si = sum(w[i] * (qh[i][1] * ph[i][0] - qh[i][0] * ph[i][1]) for i in range(n))
+    g = [sr * d[0] - si * d[1], sr * d[1] + si * d[0]]
+    if method == "similarity":
+        mu = sum(w[i] * (ph[i][0] ** 2 + ph[i][1] ** 2) for i in range(n))
+        return np.array([float(g[c] / mu + qs[c]) for c in (0, 1)])
+    gf = np.array([float(g[0]), float(g[1])])
+    return gf * np.hypot(float(d[0]), float(d[1])) / np.linalg.norm(gf) + np.array([float(qs[0]), float(qs[1])])
+
+
 @pytest.mark.parametrize("method", METHODS)
-@pytest.mark.parametrize("alpha", [1.0, 2.0, 0.7])
-def test_direct_path_equals_the_coefficient_path(rng, handles, method, alpha):
-    """deform() with point handles sums the targets in directly (two passes over the handles);
-    the precomputation goes through per-handle coefficients. Same map, to rounding, also on
-    handles, next to them, at the centroid and far away (those points need the limits)."""
+@pytest.mark.parametrize("alpha", [1.0, 2.0])
+def test_both_paths_are_exact_next_to_handles(rng, handles, method, alpha):
+    """Next to a handle its weight dwarfs the others (1e36 : 1 at 1e-9 px with alpha = 2) and
+    p_k - p* is rounding noise; neither the direct sums (deform()) nor the precomputed
+    coefficients may amplify it. Against exact rational arithmetic, 1e-10 to 1 px away."""
     p, q = handles
-    v = np.concatenate([rng.uniform(-50, 250, (2000, 2)), p, p + 1e-7, p - 1e-13,
-                        [p.mean(axis=0)], rng.uniform(-1e6, 1e6, (20, 2))])
+    dist = np.repeat(10.0 ** -np.arange(0, 11), 2)
+    ang = rng.uniform(0, 2 * np.pi, dist.size)
+    k = rng.integers(0, len(p), dist.size)
+    v = np.concatenate([p[k] + dist[:, None] * np.c_[np.cos(ang), np.sin(ang)], rng.uniform(-50, 250, (6, 2))])
+    ref = np.array([exact_map(x, p, q, method, alpha) for x in v])
     direct = deform(v, p, q, method=method, alpha=alpha)
     coef = MLSCoefficients(v, p, method=method, alpha=alpha).apply(q)
+    np.testing.assert_allclose(direct, ref, rtol=0, atol=1e-6)
+    np.testing.assert_allclose(coef, ref, rtol=0, atol=1e-6)
+
+
+@pytest.mark.parametrize("method", METHODS)
+def test_direct_path_equals_the_coefficient_path(rng, handles, method):
+    """deform() with point handles sums the targets in directly; the precomputation goes
+    through per-handle coefficients. Same map (non-integer alpha, so no exact reference),
+    also on handles, at the centroid and 10^6 px away (those points need the limits)."""
+    p, q = handles
+    v = np.concatenate([rng.uniform(-50, 250, (2000, 2)), p, p + 1e-4, p - 1e-13,
+                        [p.mean(axis=0)], rng.uniform(-1e6, 1e6, (20, 2))])
+    direct = deform(v, p, q, method=method, alpha=0.7)
+    coef = MLSCoefficients(v, p, method=method, alpha=0.7).apply(q)
     assert np.isfinite(direct).all()
     np.testing.assert_allclose(direct, coef, rtol=1e-11, atol=1e-9)
     np.testing.assert_array_equal(direct[2000:2000 + len(p)], q)

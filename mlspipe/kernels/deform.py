@@ -393,7 +393,7 @@ def _block_coefficients(V, i0, nb, P, n_pts, alpha, method, CR, CI, OM, DN, j0, 
 
     CR + i CI per control point and point: affine A_k + omega_k, similarity
     c_k / mu + omega_k, rigid c_k (then OM = omega and DN = |d|). U0, U1 (K, B) and
-    R (10, B) are scratch; fix (B,) is set where the scalar path was used. Returns the
+    R (14, B) are scratch; fix (B,) is set where the scalar path was used. Returns the
     number of affine points that fell back to similarity.
     """
     K = P.shape[0]
@@ -519,6 +519,30 @@ def _block_coefficients(V, i0, nb, P, n_pts, alpha, method, CR, CI, OM, DN, j0, 
             m11[b] += ua1 * hay + ub1 * hby
             OM[ka, jo + b] = (d00 + d01) * tot[b]
             OM[ka + 1, jo + b] = (d01 + d11) * tot[b]
+    # sum_k u_k = 0 exactly, also in floating point: the coefficients multiply q_k, not
+    # q_k - q*, so their sum's rounding error would be amplified by |q|. Next to a handle
+    # that error is large (its weight dwarfs the others and p_k - p* is rounding noise):
+    # the control point of largest weight takes minus the sum of the others' u.
+    top = R[10]
+    kmax = R[11]
+    su0 = R[12]
+    su1 = R[13]
+    for b in range(nb):
+        top[b] = -1.0
+        kmax[b] = 0.0
+        su0[b] = 0.0
+        su1[b] = 0.0
+    for k in range(K):
+        for b in range(nb):
+            su0[b] += U0[k, b]
+            su1[b] += U1[k, b]
+            if OM[k, jo + b] > top[b]:
+                top[b] = OM[k, jo + b]
+                kmax[b] = k
+    for b in range(nb):
+        k = int(kmax[b])
+        U0[k, b] -= su0[b]
+        U1[k, b] -= su1[b]
     # per-point factors: affine (ex, ey) = d M^-1 in (m00, m01); similarity 1/mu in m00
     for b in range(nb):
         dx = vx[b] - sx[b]
@@ -614,7 +638,7 @@ def _block_apply(CR, CI, OM, DN, j0, jo, nb, Q, method, out, i0, fx, fy, gx, gy)
 @numba.njit(cache=True, error_model="numpy")
 def _scratch(K):
     """Per-chunk scratch of _block_coefficients: U0, U1, R, fix, then the scalar path's."""
-    return (np.empty((K, _B)), np.empty((K, _B)), np.empty((10, _B)), np.empty(_B, np.bool_),
+    return (np.empty((K, _B)), np.empty((K, _B)), np.empty((14, _B)), np.empty(_B, np.bool_),
             np.empty(K), np.empty((K, 2)), np.empty(K), np.empty((K, 2)))
 
 
@@ -706,12 +730,14 @@ def _block_direct(V, i0, nb, P, Q, method, alpha, Wk, R, out, flag):
     for k in range(K):
         px = P[k, 0]
         py = P[k, 1]
-        qx = Q[k, 0]
-        qy = Q[k, 1]
         for b in range(nb):
             w = Wk[k, b]
             hx = w * (px - spx[b])
             hy = w * (py - spy[b])
+            # centred targets: next to a handle its weight dwarfs the others and p_k - p* is
+            # rounding noise, which times w_k q_k (not w_k (q_k - q*) ~ 0) would be amplified
+            qx = Q[k, 0] - sqx[b]
+            qy = Q[k, 1] - sqy[b]
             if method == 0:
                 s0[b] += hx * qx
                 s1[b] += hx * qy
