@@ -282,6 +282,17 @@ def _node(vx, vy, P, n_pts, alpha, omega, u):
         u[ka + 1, 1] = d01 * hay + d11 * hby
         omega[ka] *= inv
         omega[ka + 1] *= inv
+    # sum_k u_k = 0 in floating point too (see _block_coefficients)
+    kmax = 0
+    s0 = 0.0
+    s1 = 0.0
+    for k in range(K):
+        s0 += u[k, 0]
+        s1 += u[k, 1]
+        if omega[k] > omega[kmax]:
+            kmax = k
+    u[kmax, 0] -= s0
+    u[kmax, 1] -= s1
     return False, psx, psy, vx - psx, vy - psy
 
 
@@ -519,7 +530,7 @@ def _block_coefficients(V, i0, nb, P, n_pts, alpha, method, CR, CI, OM, DN, j0, 
             m11[b] += ua1 * hay + ub1 * hby
             OM[ka, jo + b] = (d00 + d01) * tot[b]
             OM[ka + 1, jo + b] = (d01 + d11) * tot[b]
-    # sum_k u_k = 0 exactly, also in floating point: the coefficients multiply q_k, not
+    # sum_k u_k = 0 exactly, also in floating point (as in _node): the coefficients multiply q_k, not
     # q_k - q*, so their sum's rounding error would be amplified by |q|. Next to a handle
     # that error is large (its weight dwarfs the others and p_k - p* is rounding noise):
     # the control point of largest weight takes minus the sum of the others' u.
