@@ -30,10 +30,17 @@ Because :math:`\sum_k u_k = 0` every method is linear in the targets (rigid up t
 final normalisation), which is what the precomputation uses: everything that does not
 depend on :math:`q` is computed once per evaluation point (:class:`MLSCoefficients`).
 Without a precomputation and with point handles only, :func:`deform` sums the targets in
-directly: with :math:`S = \sum_k w_k q_k \overline{\hat p_k}`, similarity is
+directly: with :math:`S = \sum_k w_k \hat q_k \overline{\hat p_k}`, similarity is
 :math:`S d / \mu_s + q^*` and rigid :math:`|d|\, S d / |S d| + q^*` (two passes over the
 handles, no per-handle coefficients); the points that need one of the limits below go
 through the coefficients.
+
+Next to a handle its weight dwarfs the others and :math:`\hat p_k` is rounding noise.
+The direct sums use centred targets :math:`\hat q_k`, which are as small there; the
+coefficients multiply :math:`q_k` itself, so :math:`\sum_k u_k = 0` is made to hold in
+floating point too (the control point of largest weight takes minus the sum of the
+others). Both stay within 1e-6 px of the exact map from 1e-10 to 1 px from a handle
+(tested with alpha 1 and 2).
 
 Limits (never NaN): a point within ``SNAP`` of a point handle maps to its target; a
 point on a segment handle maps to the matching point of the target segment; in rigid,
@@ -206,6 +213,17 @@ def segment_weights(v: FloatArray, a: FloatArray, b: FloatArray) -> tuple[FloatA
 # --- one evaluation point ------------------------------------------------------------------
 
 
+@numba.njit(cache=True, error_model="numpy", inline="always")
+def _weight(r2, alpha):
+    """A point handle's weight ``|p - v|^(-2 alpha)`` from ``r2 = |p - v|^2`` (finite at 0)."""
+    if alpha == 1.0:
+        return 1.0 / max(r2, _TINY)
+    if alpha == 2.0:
+        r2 = max(r2, _TINY)
+        return 1.0 / (r2 * r2)
+    return max(r2, _TINY) ** (-alpha)
+
+
 @numba.njit(cache=True, error_model="numpy")
 def _node(vx, vy, P, n_pts, alpha, omega, u):
     """Fill omega (K,) and u (K, 2) at v; return (snapped, px*, py*, dx, dy).
@@ -227,13 +245,7 @@ def _node(vx, vy, P, n_pts, alpha, omega, u):
                 u[kk, 1] = 0.0
             omega[k] = 1.0
             return True, P[k, 0], P[k, 1], 0.0, 0.0
-        if alpha == 1.0:
-            w = 1.0 / r2
-        elif alpha == 2.0:
-            w = 1.0 / (r2 * r2)
-        else:
-            w = r2 ** (-alpha)
-        omega[k] = w
+        omega[k] = _weight(r2, alpha)
     for j in range(nseg):
         ka = n_pts + 2 * j
         d00, d01, d11, on, t = _segment_deltas(vx, vy, P[ka, 0], P[ka, 1], P[ka + 1, 0], P[ka + 1, 1])
@@ -384,17 +396,6 @@ def _scalar_column(vx, vy, P, n_pts, alpha, method, omega, u, a, cc, CR, CI, OM,
         CR[k, j] = cc[k, 0] + (omega[k] if method != 2 else 0.0)
         CI[k, j] = cc[k, 1]
     return method == 0  # affine fell back to similarity
-
-
-@numba.njit(cache=True, error_model="numpy", inline="always")
-def _weight(r2, alpha):
-    """A point handle's weight ``|p - v|^(-2 alpha)`` from ``r2 = |p - v|^2`` (finite at 0)."""
-    if alpha == 1.0:
-        return 1.0 / max(r2, _TINY)
-    if alpha == 2.0:
-        r2 = max(r2, _TINY)
-        return 1.0 / (r2 * r2)
-    return max(r2, _TINY) ** (-alpha)
 
 
 @numba.njit(cache=True, error_model="numpy")
