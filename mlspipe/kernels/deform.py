@@ -224,6 +224,14 @@ def _weight(r2, alpha):
     return max(r2, _TINY) ** (-alpha)
 
 
+@numba.njit(cache=True, error_model="numpy", inline="always")
+def _needs_limit(minr2, inv, psx, psy):
+    """Whether a point of the block kernels goes to the scalar path: on a point handle
+    (squared distance ``minr2`` within SNAP), or weights and centroid not finite."""
+    return minr2 <= _SNAP2 or not (math.isfinite(inv) and inv > 0.0 and math.isfinite(psx)
+                                   and math.isfinite(psy))
+
+
 @numba.njit(cache=True, error_model="numpy")
 def _node(vx, vy, P, n_pts, alpha, omega, u):
     """Fill omega (K,) and u (K, 2) at v; return (snapped, px*, py*, dx, dy).
@@ -479,8 +487,7 @@ def _block_coefficients(V, i0, nb, P, n_pts, alpha, method, CR, CI, OM, DN, j0, 
         inv = 1.0 / tot[b]
         psx = sx[b] * inv
         psy = sy[b] * inv
-        if minr2[b] <= _SNAP2 or not (math.isfinite(inv) and inv > 0.0 and math.isfinite(psx)
-                                      and math.isfinite(psy)):
+        if _needs_limit(minr2[b], inv, psx, psy):
             fix[b] = True
         tot[b] = inv
         sx[b] = psx
@@ -677,11 +684,12 @@ def _deform_kernel(V, P, Q, n_pts, method, alpha, nchunks, out):
 @numba.njit(cache=True, error_model="numpy")
 def _block_direct(V, i0, nb, P, Q, method, alpha, Wk, R, out, flag):
     """f at points V[i0:i0+nb] straight from the targets (point handles only): two passes
-    over the handles, no per-handle coefficients. With ``S = sum_k w_k q_k conj(p_k - p*)``
-    in complex numbers, similarity is ``S d / mu + q*`` and rigid ``|d| S d / |S d| + q*``
-    (the module docstring's sums, with the targets put in); affine uses the real 2x2
-    moments. Points that need a limit or the similarity fallback are flagged, for the
-    coefficient path. Wk (K, B) and R (16, B) are scratch."""
+    over the handles, no per-handle coefficients. With
+    ``S = sum_k w_k (q_k - q*) conj(p_k - p*)`` in complex numbers, similarity is
+    ``S d / mu + q*`` and rigid ``|d| S d / |S d| + q*`` (the module docstring's sums,
+    with the targets put in); affine uses the real 2x2 moments. Points that need a limit
+    or the similarity fallback are flagged, for the coefficient path. Wk (K, B) and
+    R (15, B) are scratch."""
     K = P.shape[0]
     vx = R[0]
     vy = R[1]
@@ -698,22 +706,11 @@ def _block_direct(V, i0, nb, P, Q, method, alpha, Wk, R, out, flag):
     m00 = R[12]
     m01 = R[13]
     m11 = R[14]
+    R[:, :nb] = 0.0  # every sum starts at 0
     for b in range(nb):
         vx[b] = V[i0 + b, 0]
         vy[b] = V[i0 + b, 1]
-        tot[b] = 0.0
-        spx[b] = 0.0
-        spy[b] = 0.0
-        sqx[b] = 0.0
-        sqy[b] = 0.0
         minr2[b] = np.inf
-        s0[b] = 0.0
-        s1[b] = 0.0
-        s2[b] = 0.0
-        s3[b] = 0.0
-        m00[b] = 0.0
-        m01[b] = 0.0
-        m11[b] = 0.0
     for k in range(K):
         px = P[k, 0]
         py = P[k, 1]
@@ -737,8 +734,7 @@ def _block_direct(V, i0, nb, P, Q, method, alpha, Wk, R, out, flag):
         spy[b] *= inv
         sqx[b] *= inv
         sqy[b] *= inv
-        flag[i0 + b] = minr2[b] <= _SNAP2 or not (math.isfinite(inv) and inv > 0.0 and math.isfinite(spx[b])
-                                                   and math.isfinite(spy[b]))
+        flag[i0 + b] = _needs_limit(minr2[b], inv, spx[b], spy[b])
     for k in range(K):
         px = P[k, 0]
         py = P[k, 1]
@@ -793,7 +789,7 @@ def _direct_kernel(V, P, Q, method, alpha, nchunks, out, flag):
     nblocks = (m + _B - 1) // _B
     for c in numba.prange(nchunks):
         Wk = np.empty((K, _B))
-        R = np.empty((16, _B))
+        R = np.empty((15, _B))
         for blk in range(c * nblocks // nchunks, (c + 1) * nblocks // nchunks):
             i0 = np.int64(blk) * _B
             _block_direct(V, i0, np.int64(min(_B, m - i0)), P, Q, method, alpha, Wk, R, out, flag)
