@@ -19,33 +19,50 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 _PAGE = os.sysconf("SC_PAGE_SIZE")
 
-try:  # glibc: serve every allocation >= 128 KiB by mmap and return it on free, so that
-    # resident memory tracks live memory (by default freed arrays are kept and reused,
-    # and a later call's peak would be invisible).
-    import ctypes
-
-    _libc = ctypes.CDLL("libc.so.6")
-    _libc.mallopt(-3, 128 * 1024)   # M_MMAP_THRESHOLD: fixed, disables the dynamic threshold
-    _trim = _libc.malloc_trim
-except (OSError, AttributeError):  # pragma: no cover - not glibc
-    _trim = None
-
 
 def _rss() -> int:
     with open("/proc/self/statm") as fh:
         return int(fh.read().split()[1]) * _PAGE
 
 
+_memory_mode = False
+
+
+def _enter_memory_mode() -> None:
+    """Make resident memory track live memory, for the rest of the process.
+
+    glibc keeps freed memory for reuse, so a later call's peak would be invisible.
+    With every allocation >= 128 KiB served by mmap and returned on free, the
+    resident set follows the live arrays; but every large array then costs fresh
+    page faults (15% of a 28k-vertex projection, measured), which the process's
+    default allocator does not pay. Hence :class:`Runs`: times first, in the
+    default state, then memory in this one.
+    """
+    global _memory_mode
+    if _memory_mode:
+        return
+    _memory_mode = True
+    try:
+        import ctypes
+
+        libc = ctypes.CDLL("libc.so.6")
+        libc.mallopt(-3, 128 * 1024)   # M_MMAP_THRESHOLD: fixed, disables the dynamic threshold
+        libc.malloc_trim(0)
+    except (OSError, AttributeError):  # pragma: no cover - not glibc
+        pass
+
+
 class PeakMemory:
     """Peak resident memory above the starting level while the block runs, sampled every 2 ms.
 
     Sees native allocations (numba, Open3D, PyMeshLab) that ``tracemalloc`` misses.
+    Switches the process to memory mode (see :func:`_enter_memory_mode`): time
+    nothing after it.
     """
 
     def __enter__(self):
+        _enter_memory_mode()
         gc.collect()
-        if _trim is not None:
-            _trim(0)
         self.start = _rss()
         self.peak = self.start
         self._stop = threading.Event()
@@ -68,25 +85,83 @@ class PeakMemory:
         return (self.peak - self.start) / 2**20
 
 
-def measure(fn: Callable[[], object], *, repeat: int = 3, warmup: int = 1) -> tuple[float, float, object]:
-    """Best wall time (s) of ``repeat`` runs after ``warmup`` runs, peak extra memory (MB), last result."""
+def best_time(fn: Callable[[], object], *, repeat: int = 3, warmup: int = 1) -> tuple[float, object]:
+    """Best wall time (s) of ``repeat`` runs after ``warmup`` runs, and the last result.
+
+    Nothing else runs meanwhile (no memory sampler), in the allocator's default state.
+    """
+    if _memory_mode:
+        raise RuntimeError("timing after a memory measurement: time everything first (see Runs)")
     result = None
     for _ in range(warmup):
         result = fn()
     best = float("inf")
-    peak = 0.0
     for _ in range(repeat):
-        with PeakMemory() as mem:
-            t0 = time.perf_counter()
-            result = fn()
-            best = min(best, time.perf_counter() - t0)
-        peak = max(peak, mem.mb)
-    return best, peak, result
+        t0 = time.perf_counter()
+        result = fn()
+        best = min(best, time.perf_counter() - t0)
+    return best, result
+
+
+class Memory:
+    """A peak-memory cell of a table, filled in by :meth:`Runs.measure_memory`.
+
+    ``Memory(a, b)`` is the larger of two cells.
+    """
+
+    def __init__(self, *parts: "Memory"):
+        self._parts = parts
+        self._mb = float("nan")
+
+    @property
+    def mb(self) -> float:
+        return max(p.mb for p in self._parts) if self._parts else self._mb
+
+    @mb.setter
+    def mb(self, value: float) -> None:
+        self._mb = float(value)
+
+    def __format__(self, spec: str) -> str:
+        return format(self.mb, spec or ".0f")
+
+    def __str__(self) -> str:
+        return format(self)
+
+
+class Runs:
+    """Time calls now, measure their peak memory later, each in its own pass.
+
+    ``t, mem, result = runs.measure(fn)`` times ``fn`` at once (:func:`best_time`)
+    and queues it; :meth:`measure_memory` then runs every queued call once more
+    under :class:`PeakMemory` and fills in each ``mem`` (a :class:`Memory`, printed
+    by :func:`print_table` as MB). Bind loop variables into ``fn`` (default
+    arguments): it runs again after the loop.
+    """
+
+    def __init__(self):
+        self._queue: list[tuple[Callable[[], object], Memory]] = []
+
+    def measure(self, fn: Callable[[], object], *, repeat: int = 3, warmup: int = 1
+                ) -> tuple[float, Memory, object]:
+        t, result = best_time(fn, repeat=repeat, warmup=warmup)
+        mem = Memory()
+        self._queue.append((fn, mem))
+        return t, mem, result
+
+    def measure_memory(self) -> None:
+        print(f"  peak memory: running {len(self._queue)} calls once more", flush=True)
+        for fn, mem in self._queue:
+            with PeakMemory() as pm:
+                fn()
+            mem.mb = pm.mb
+        self._queue.clear()
 
 
 def print_table(headers: Sequence[str], rows: Sequence[Sequence[object]], *, title: str | None = None) -> None:
     """Print a Markdown table (pasteable into the README/docs)."""
     def cell(v):
+        if isinstance(v, Memory):
+            return f"{v:.0f}"
         if isinstance(v, float):
             return f"{v:.4g}"
         return str(v)

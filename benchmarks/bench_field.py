@@ -12,8 +12,9 @@ the curve's width; the truncation radius is 3 sigma). Columns:
 * ``dense numpy``: every node against every sample, in chunks of nodes, written
   here as the reference; its result is compared with ours (max abs difference).
 
-Peak memory is the resident-set growth during the call. Goal (issue 2): a 1024²
-grid over 10,000 samples in under 0.5 s on 2 cores.
+Peak memory is the resident-set growth during the call, measured in a second pass
+after all timings (``_common.Runs``). Goal (issue 2): a 1024² grid over 10,000
+samples in under 0.5 s on 2 cores.
 """
 
 from __future__ import annotations
@@ -21,7 +22,7 @@ from __future__ import annotations
 import argparse
 
 import numpy as np
-from _common import machine_line, measure, print_table
+from _common import Runs, machine_line, print_table
 
 from mlspipe.datasets import sine
 from mlspipe.grid import grid_axes
@@ -53,6 +54,7 @@ def main():
     args = ap.parse_args()
     print(machine_line())
     rows = []
+    runs = Runs()  # all times first, then the peak memory of each call (a second pass)
     for n in (101, 10_000):
         pts, nrm = sine(n, noise=0.005, seed=1)
         for res in (512, 1024):
@@ -60,22 +62,24 @@ def main():
             for sigma in (0.05, 0.1):
                 surf = IMLSSurface(pts, nrm, sigma=sigma)
                 surf.grid(x[:8], y[:8])                      # compile once, outside the timing
-                t_grid, m_grid, (f, ok) = measure(lambda: surf.grid(x, y), repeat=3)
+                t_grid, m_grid, (f, ok) = runs.measure(lambda surf=surf, x=x, y=y: surf.grid(x, y), repeat=3)
                 X, Y = np.meshgrid(x, y)
                 q = np.c_[X.ravel(), Y.ravel()]
-                t_kd, m_kd, r = measure(lambda: surf(q, gradient=False), repeat=1, warmup=0)
+                t_kd, m_kd, r = runs.measure(lambda surf=surf, q=q: surf(q, gradient=False), repeat=1, warmup=0)
                 pairs = int(np.pi * (3 * sigma) ** 2 / (x[1] - x[0]) ** 2 * n)   # about, for scale
                 if args.quick and n * x.size * y.size > 2e9:
                     t_ref = m_ref = err = float("nan")
                 else:
-                    t_ref, m_ref, (f_ref, ok_ref) = measure(lambda: dense_numpy(x, y, pts, nrm, sigma),
-                                                            repeat=1, warmup=0)
+                    t_ref, m_ref, (f_ref, ok_ref) = runs.measure(
+                        lambda x=x, y=y, pts=pts, nrm=nrm, sigma=sigma: dense_numpy(x, y, pts, nrm, sigma),
+                        repeat=1, warmup=0)
                     assert np.array_equal(ok, ok_ref)
                     err = float(np.abs(f - f_ref).max())
                 err_kd = float(np.abs(r.value.reshape(f.shape) - f).max())
                 rows.append([n, f"{x.size}x{y.size}", sigma, f"{pairs / 1e6:.1f}M", t_grid, t_kd, t_ref,
                              t_ref / t_grid, m_grid, m_kd, m_ref, err, err_kd])
                 print(f"  done n={n} grid={x.size}x{y.size} sigma={sigma}", flush=True)
+    runs.measure_memory()
     print_table(["samples", "grid", "sigma", "pairs", "ours grid (s)", "ours KD-tree (s)", "dense numpy (s)",
                  "speed-up", "peak MB grid", "peak MB KD", "peak MB dense", "max |diff| dense", "max |diff| KD"],
                 rows, title="IMLS field on a grid: ours vs dense numpy")

@@ -14,8 +14,9 @@ normalised-gradient step):
   PyMeshLab, less sensitive to other load on the machine).
 
 Times are the best of several runs (PyMeshLab at 449k: one run); peak memory is the
-resident growth while the call runs. The last columns check that both give the same
-points (fraction within 1e-4 of the bounding-box diagonal, and the largest distance).
+resident growth while the call runs, in a second pass after all timings. The last
+columns check that both give the same points (fraction within 1e-4 of the
+bounding-box diagonal, and the largest distance).
 
 PyMeshLab is called with ``projectionaccuracy=0``: its stop test multiplies that value
 by an uninitialised member (``mAveragePointSpacing``), so with the default 1e-4 it may
@@ -33,7 +34,7 @@ import os
 
 import numba
 import numpy as np
-from _common import bunny_levels, machine_line, measure, print_table
+from _common import Runs, best_time, bunny_levels, machine_line, print_table
 
 from mlspipe.metrics import bbox_diagonal
 from mlspipe.mls import RIMLSSurface
@@ -47,16 +48,17 @@ def main(argv=None) -> None:
     print(machine_line())
     print(f"load average before: {' '.join(f'{x:.2f}' for x in os.getloadavg())}")
     rows = []
+    runs = Runs()  # all times first, then the peak memory of each call (a second pass)
     for v, _, n in bunny_levels(args.levels):
         m = len(v)
         reps = 3 if m < 200_000 else 1
-        t_ml, mem_ml, ref = measure(lambda: meshlab_mls_projection(v, n, v, projection_accuracy=0.0),
-                                    repeat=reps, warmup=0)
-        t_ours, mem_ours, res = measure(lambda: RIMLSSurface.meshlab(v, n).project(v), repeat=3)
-        t_15, _, res15 = measure(lambda: RIMLSSurface.meshlab(v, n, tol=0.0).project(v), repeat=3 if reps > 1 else 2)
+        t_ml, mem_ml, ref = runs.measure(lambda v=v, n=n: meshlab_mls_projection(v, n, v, projection_accuracy=0.0),
+                                         repeat=reps, warmup=0)
+        t_ours, mem_ours, res = runs.measure(lambda v=v, n=n: RIMLSSurface.meshlab(v, n).project(v), repeat=3)
+        t_15, res15 = best_time(lambda: RIMLSSurface.meshlab(v, n, tol=0.0).project(v), repeat=3 if reps > 1 else 2)
         threads = numba.get_num_threads()
         numba.set_num_threads(1)
-        t_1, _, _ = measure(lambda: RIMLSSurface.meshlab(v, n).project(v), repeat=3 if reps > 1 else 2)
+        t_1, _ = best_time(lambda: RIMLSSurface.meshlab(v, n).project(v), repeat=3 if reps > 1 else 2)
         numba.set_num_threads(threads)
         diag = bbox_diagonal(v)
         err = np.linalg.norm(res.positions - ref, axis=1) / diag
@@ -64,6 +66,7 @@ def main(argv=None) -> None:
         rows.append([f"{m:,}", t_ml, mem_ml, t_ours, t_ml / t_ours, mem_ours, float(res.iterations.mean()),
                      t_15, t_ml / t_15, t_1, t_ml / t_1, f"{np.mean(err <= 1e-4):.4f}",
                      f"{max(err.max(), err15.max()):.1e}"])
+    runs.measure_memory()
     print_table(["vertices", "PyMeshLab s", "PyMeshLab MB", "ours s", "speed-up", "ours MB", "steps (mean)",
                  "ours, 15 steps s", "speed-up (15 steps)", "ours, 1 thread s", "speed-up (1 thread)",
                  "within 1e-4 diag", "max diff / diag"], rows,

@@ -6,7 +6,10 @@ Table 1 (issue 3, item 9): the pymeshlab bunny (28k vertices) and its midpoint
 subdivisions (112k, 449k), with unit area-weighted normals; our IMLS projection at
 σ = 2 mean edge lengths (1 and 5 iterations: per vertex and per iteration) beside
 PyMeshLab's RIMLS, APSS (FilterScale 2, MeshLab's defaults) and Taubin (10 steps),
-timed in the same run, best of ``--repeat``; peak extra resident memory.
+timed in the same run, best of ``--repeat``; peak extra resident memory, measured
+afterwards in a second pass over the same calls (``_common.Runs``: the accounting
+that makes resident memory follow live memory slows large allocations, so nothing
+is timed under it).
 
 Table 2 (item 10): the bunny with Gaussian noise of 0.5% of the bbox diagonal per
 axis (seed 1), normals only from the noisy mesh; RMS distance of each output's
@@ -22,7 +25,7 @@ import time
 
 import numpy as np
 
-from _common import PeakMemory, bunny_levels, machine_line, measure, print_table
+from _common import Memory, Runs, bunny_levels, machine_line, print_table
 
 
 def speed(levels: int, repeat: int, million: bool) -> None:
@@ -33,46 +36,47 @@ def speed(levels: int, repeat: int, million: bool) -> None:
     rows = []
     base = None
     meshes = bunny_levels(levels)
+    runs = Runs()  # all times first, then the peak memory of each call (a second pass)
     for v, f, n in meshes:
         e = mean_edge_length(v, f)
         sigma = 2.0 * e
         surf = IMLSSurface(v, n, sigma=sigma)
         surf.project(v[:2000], iterations=1)  # compile
-        t1, m1, _ = measure(lambda: surf.project(v, iterations=1), repeat=repeat)
-        t5, m5, res = measure(lambda: surf.project(v, iterations=5), repeat=repeat)
+        t1, m1, _ = runs.measure(lambda surf=surf, v=v: surf.project(v, iterations=1), repeat=repeat)
+        t5, m5, res = runs.measure(lambda surf=surf, v=v: surf.project(v, iterations=5), repeat=repeat)
         per_it = t5 / 5 / len(v) * 1e6
         marginal = (t5 - t1) / 4 / len(v) * 1e6
         r = 1 if len(v) > 120_000 else repeat
-        tr, mr, _ = measure(lambda: meshlab_mls_projection(v, n, v, method="rimls", filter_scale=2.0), repeat=r,
-                            warmup=0)
-        ta, ma, _ = measure(lambda: meshlab_mls_projection(v, n, v, method="apss", filter_scale=2.0), repeat=r,
-                            warmup=0)
-        tt, mt, _ = measure(lambda: meshlab_smoothing(v, f, "taubin"), repeat=r, warmup=0)
+        tr, mr, _ = runs.measure(lambda v=v, n=n: meshlab_mls_projection(v, n, v, method="rimls", filter_scale=2.0),
+                                 repeat=r, warmup=0)
+        ta, ma, _ = runs.measure(lambda v=v, n=n: meshlab_mls_projection(v, n, v, method="apss", filter_scale=2.0),
+                                 repeat=r, warmup=0)
+        tt, mt, _ = runs.measure(lambda v=v, f=f: meshlab_smoothing(v, f, "taubin"), repeat=r, warmup=0)
         if base is None:
             base = per_it
         rows.append([len(v), f"{t1:.3f}", f"{t5:.3f}", f"{per_it:.3f}", f"{marginal:.3f}",
-                     f"{per_it / base:.2f}", f"{max(m1, m5):.0f}", f"{tr:.2f}", f"{ta:.2f}", f"{tt:.3f}",
-                     f"{tr / t5:.1f}", f"{max(mr, ma, mt):.0f}", res.researched])
-    print(f"\n{machine_line()}")
-    print_table(["vertices", "ours 1 it (s)", "ours 5 it (s)", "µs/vertex/it (5 it)", "µs/vertex/extra it",
-                 "per-vertex cost vs 28k", "ours peak MB", "MeshLab RIMLS (s)", "MeshLab APSS (s)",
-                 "MeshLab Taubin (s)", "RIMLS / ours 5 it", "MeshLab peak MB", "searched again"], rows,
-                title="IMLS projection, σ = 2 mean edge lengths (cut-off 3σ), 2 cores")
+                     f"{per_it / base:.2f}", Memory(m1, m5), f"{tr:.2f}", f"{ta:.2f}", f"{tt:.3f}",
+                     f"{tr / t5:.1f}", Memory(mr, ma, mt), res.researched])
+        print(f"  timed {len(v)} vertices", flush=True)
+    big = None
     if million:
         # Open3D's sphere at resolution 710 has 2 * 710 * 709 + 2 = 1.0M vertices
         from mlspipe.meshes import make_primitive
 
         sphere = make_primitive("sphere", resolution=710)
         v, f, n = sphere.vertices, sphere.faces, sphere.normals
-        e = mean_edge_length(v, f)
-        surf = IMLSSurface(v, n, sigma=2 * e)
+        surf = IMLSSurface(v, n, sigma=2 * mean_edge_length(v, f))
         surf.project(v[:2000], iterations=1)
-        with PeakMemory() as mem:
-            t0 = time.perf_counter()
-            surf.project(v, iterations=5)
-            dt = time.perf_counter() - t0
-        print_table(["vertices", "5 iterations (s)", "µs/vertex/it", "peak extra MB"],
-                    [[len(v), f"{dt:.2f}", f"{dt / 5 / len(v) * 1e6:.3f}", f"{mem.mb:.0f}"]],
+        dt, mem, _ = runs.measure(lambda surf=surf, v=v: surf.project(v, iterations=5), repeat=1, warmup=0)
+        big = [[len(v), f"{dt:.2f}", f"{dt / 5 / len(v) * 1e6:.3f}", mem]]
+    runs.measure_memory()
+    print(f"\n{machine_line()}")
+    print_table(["vertices", "ours 1 it (s)", "ours 5 it (s)", "µs/vertex/it (5 it)", "µs/vertex/extra it",
+                 "per-vertex cost vs 28k", "ours peak MB", "MeshLab RIMLS (s)", "MeshLab APSS (s)",
+                 "MeshLab Taubin (s)", "RIMLS / ours 5 it", "MeshLab peak MB", "searched again"], rows,
+                title="IMLS projection, σ = 2 mean edge lengths (cut-off 3σ), 2 cores")
+    if big:
+        print_table(["vertices", "5 iterations (s)", "µs/vertex/it", "peak extra MB"], big,
                     title="Memory bound: ~1M-vertex sphere, σ = 2 mean edge lengths")
 
 
@@ -131,10 +135,11 @@ def main(argv=None) -> int:
     ap.add_argument("--skip-quality", action="store_true")
     ap.add_argument("--seeds", default="", help="comma-separated extra noise seeds for the quality table")
     args = ap.parse_args(argv)
-    if not args.skip_speed:
-        speed(args.levels, args.repeat, args.million)
+    # quality first: its times, like all others, are taken before the memory pass of speed()
     if not args.skip_quality:
         quality([int(x) for x in args.seeds.split(",") if x.strip()])
+    if not args.skip_speed:
+        speed(args.levels, args.repeat, args.million)
     return 0
 
 
