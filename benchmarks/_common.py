@@ -34,7 +34,7 @@ def _enter_memory_mode() -> None:
     glibc keeps freed memory for reuse, so a later call's peak would be invisible.
     With every allocation >= 128 KiB served by mmap and returned on free, the
     resident set follows the live arrays; but every large array then costs fresh
-    page faults (15% of a 28k-vertex projection, measured), which the process's
+    page faults (11-13% of a 28k-vertex projection, measured), which the process's
     default allocator does not pay. Hence :class:`Runs`: times first, in the
     default state, then memory in this one.
     """
