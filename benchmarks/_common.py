@@ -152,8 +152,9 @@ class Runs:
         print(f"  peak memory: running {len(self._queue)} calls once more", flush=True)
         for fn, mem in self._queue:
             with PeakMemory() as pm:
-                fn()
+                result = fn()  # held until the last sample: the output is part of the peak
             mem.mb = pm.mb
+            del result
         self._queue.clear()
 
 
