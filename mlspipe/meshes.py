@@ -46,8 +46,8 @@ from .kernels import mesh as _mesh
 
 __all__ = ["MeshArrays", "SmoothResult", "as_arrays", "like", "mean_edge_length", "mesh_scale", "vertex_normals",
            "diffuse_normals", "auto_parameters", "smooth", "smooth_arrays", "project_imls", "project_apss",
-           "project_rimls", "METHODS", "AUTO_METHOD", "NORMAL_MODES", "add_noise", "make_primitive", "PRIMITIVES",
-           "noisy_primitive"]
+           "project_rimls", "METHODS", "AUTO_METHOD", "default_method", "NORMAL_MODES", "add_noise",
+           "make_primitive", "PRIMITIVES", "noisy_primitive"]
 
 log = logging.getLogger(__name__)
 
@@ -324,6 +324,14 @@ METHODS: dict[str, Callable[..., Any]] = {"imls": project_imls, "apss": project_
 AUTO_METHOD = "apss"
 
 
+def default_method(method: str | None, *, automatic: bool) -> str:
+    """The projection :func:`smooth` runs: ``method``, or if it is None :data:`AUTO_METHOD`
+    in the automatic mode (no sigma given) and ``"imls"`` otherwise."""
+    if method is not None:
+        return method
+    return AUTO_METHOD if automatic else "imls"
+
+
 class AutoParameters(NamedTuple):
     sigma: float
     iterations: int
@@ -501,8 +509,7 @@ def smooth_arrays(vertices: ArrayLike, faces: ArrayLike, normals: ArrayLike | No
 
     v = np.array(vertices, np.float64)
     f = np.asarray(faces, np.int64).reshape(-1, 3)
-    if method is None:
-        method = AUTO_METHOD if sigma is None else "imls"
+    method = default_method(method, automatic=sigma is None)
     if method not in METHODS:
         raise ValueError(f"method must be one of {', '.join(METHODS)}, got {method!r}")
     if normal_mode not in NORMAL_MODES:

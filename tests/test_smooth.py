@@ -139,6 +139,15 @@ def test_isolated_mesh_vertex_is_not_moved():
     assert np.isfinite(res.vertices).all() and np.isfinite(res.normals).all()
 
 
+def test_default_method_is_the_sphere_fit_only_in_the_automatic_mode():
+    from mlspipe.meshes import AUTO_METHOD, default_method
+
+    assert AUTO_METHOD == "apss"
+    assert default_method(None, automatic=True) == "apss"
+    assert default_method(None, automatic=False) == "imls"
+    assert default_method("rimls", automatic=True) == "rimls"
+
+
 def test_vertex_normals_against_a_loop_and_the_sphere():
     m = make_primitive("sphere", resolution=24)
     n, ok = vertex_normals(m.vertices, m.faces)

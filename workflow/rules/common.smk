@@ -4,7 +4,7 @@ from pathlib import Path
 
 from snakemake.utils import validate
 
-from mlspipe.meshes import AUTO_METHOD  # mlspipe is installed beside Snakemake (see below)
+from mlspipe.meshes import default_method  # mlspipe is installed beside Snakemake (see below)
 
 
 report: "../report/workflow.rst"
@@ -220,9 +220,7 @@ def smooth_method(sigma):
     """The projection `mlspipe smooth --method` runs for a sweep value: meshes.method, with
     auto resolved as the CLI does (the sphere fit without a sigma, the constant fit with one)."""
     method = config["meshes"]["method"]
-    if method != "auto":
-        return method
-    return AUTO_METHOD if sigma == "auto" else "imls"
+    return default_method(None if method == "auto" else method, automatic=sigma == "auto")
 
 
 def compare_args(wildcards, input):
