@@ -10,6 +10,7 @@ import os
 import sys
 import threading
 import time
+import tracemalloc
 from pathlib import Path
 from typing import Callable, Sequence
 
@@ -53,16 +54,23 @@ def _enter_memory_mode() -> None:
 
 
 class PeakMemory:
-    """Peak resident memory above the starting level while the block runs, sampled every 2 ms.
+    """Peak memory above the starting level while the block runs: the larger of two views.
 
-    Sees native allocations (numba, Open3D, PyMeshLab) that ``tracemalloc`` misses.
-    Switches the process to memory mode (see :func:`_enter_memory_mode`): time
-    nothing after it.
+    The resident set, sampled every 2 ms, sees native allocations (numba, Open3D,
+    PyMeshLab) that ``tracemalloc`` misses; ``tracemalloc``'s peak sees numpy's arrays
+    however briefly they live (a call of a few ms can fall between two samples) and
+    counts them even where their pages were never touched (``np.zeros``). Switches the
+    process to memory mode (see :func:`_enter_memory_mode`): time nothing after it.
     """
 
     def __enter__(self):
         _enter_memory_mode()
         gc.collect()
+        self._traced = not tracemalloc.is_tracing()
+        if self._traced:
+            tracemalloc.start()
+        tracemalloc.reset_peak()
+        self._traced_start = tracemalloc.get_traced_memory()[0]
         self.start = _rss()
         self.peak = self.start
         self._stop = threading.Event()
@@ -79,10 +87,13 @@ class PeakMemory:
         self._stop.set()
         self._thread.join()
         self.peak = max(self.peak, _rss())
+        self.traced_peak = tracemalloc.get_traced_memory()[1] - self._traced_start
+        if self._traced:
+            tracemalloc.stop()
 
     @property
     def mb(self) -> float:
-        return (self.peak - self.start) / 2**20
+        return max(self.peak - self.start, self.traced_peak) / 2**20
 
 
 def best_time(fn: Callable[[], object], *, repeat: int = 3, warmup: int = 1) -> tuple[float, object]:
