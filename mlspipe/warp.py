@@ -455,6 +455,26 @@ def _raster_kernel(FXf, FYf, nx, ny, x0, y0, step, row_lo, row_hi, nbands, fixed
                         map_y[r, c] = -1.0
 
 
+#: exact_inverse moves nodes farther than this from the origin (px) in to this distance
+_FAR_NODE = 1e12
+
+
+def _pull_in(fx: FloatArray, fy: FloatArray) -> tuple[FloatArray, FloatArray]:
+    """Nodes farther than ``_FAR_NODE`` from the origin, moved in to that distance along their direction.
+
+    The raster's arithmetic involves products of two node coordinates and its edge
+    crossings are anchored at an edge's first node: far nodes (finite, but 1e150 px away)
+    would overflow a triangle's area to inf and its map to NaN, and anchors 1e16 px away
+    keep no digit below a pixel. At 1e12 px, an edge from a node within 32767 px of the
+    origin turns by less than 5e-8 rad (2e-3 px across such an image) and an anchor keeps
+    about 1e-4 px. (An edge between two far nodes moves, though: its triangle's shape is
+    not kept.)
+    """
+    r = np.hypot(fx, fy)
+    s = np.where(r > _FAR_NODE, _FAR_NODE / np.maximum(r, _FAR_NODE), 1.0)
+    return fx * s, fy * s
+
+
 def exact_inverse(fx: FloatArray, fy: FloatArray, shape: tuple[int, int], *, x0: float, y0: float,
                   step: float, fixed: bool = False, out: tuple | None = None
                   ) -> tuple[np.ndarray, np.ndarray, np.ndarray, BoolArray]:
@@ -463,7 +483,10 @@ def exact_inverse(fx: FloatArray, fy: FloatArray, shape: tuple[int, int], *, x0:
     Parameters
     ----------
     fx, fy : (ny, nx) float64 ndarray
-        Deformed positions of the source nodes ``(x0 + i step, y0 + j step)``; must be finite.
+        Deformed positions of the source nodes ``(x0 + i step, y0 + j step)``; must be
+        finite. Nodes farther than 1e12 px from the origin are moved in to that distance
+        along their direction, which keeps the arithmetic finite; where a triangle has
+        at most one such node the maps stay within about 2e-3 px of the limit.
     shape : (H, W)
         Output size; output pixel ``(r, c)`` sits at ``(x, y) = (c, r)``.
     x0, y0, step : float
@@ -495,8 +518,11 @@ def exact_inverse(fx: FloatArray, fy: FloatArray, shape: tuple[int, int], *, x0:
     fy = np.ascontiguousarray(fy, np.float64)
     if fx.shape != fy.shape or fx.ndim != 2 or min(fx.shape) < 2:
         raise ValueError(f"fx and fy must be equal (ny, nx) arrays with ny, nx >= 2, got {fx.shape}, {fy.shape}")
-    if not (np.isfinite(fx).all() and np.isfinite(fy).all()):
+    ext = np.array([fx.min(), fx.max(), fy.min(), fy.max()])  # NaN propagates
+    if not np.isfinite(ext).all():
         raise ValueError("fx and fy must be finite")
+    if np.abs(ext).max() > _FAR_NODE:
+        fx, fy = _pull_in(fx, fy)
     H, W = (int(v) for v in shape)
     ny, nx = fx.shape
     lo = np.minimum(fy[:-1].min(axis=1), fy[1:].min(axis=1))

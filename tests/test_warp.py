@@ -257,6 +257,50 @@ def test_fixed_point_maps_equal_opencvs_conversion(rng):
         np.testing.assert_array_equal(flipped, flipped2)
 
 
+def test_far_nodes_give_finite_maps_at_their_limit(rng):
+    """Nodes 1e13 to 1e300 px away (finite, at most one per triangle): the maps stay finite,
+    every covered pixel's source stays on the source grid, and the maps are those of the
+    same nodes 1e11 px away in the same direction (to 2e-3 px; the edges to them then
+    differ by < 1e-9 rad); the
+    fixed-point maps are still OpenCV's conversion of the float maps. (Before the far nodes
+    were pulled in, a node 1e300 px away gave NaN positions.)"""
+    step = 4
+    x = np.arange(-step, 40 + step, step, dtype=float)
+    X, Y = np.meshgrid(x, x)
+    compared = 0
+    for trial in range(40):
+        fx = X + rng.normal(0, 0.3 * step, X.shape)
+        fy = Y + rng.normal(0, 0.3 * step, X.shape)
+        while True:  # two far nodes that share no triangle
+            k = rng.choice(fx.size, 2, replace=False)
+            (j0, j1), (i0, i1) = np.unravel_index(k, fx.shape)
+            if max(abs(j0 - j1), abs(i0 - i1)) >= 2:
+                break
+        ang = rng.uniform(0, 2 * np.pi, 2)
+        far = [fx.copy(), fy.copy()]
+        near = [fx.copy(), fy.copy()]
+        mag = 10.0 ** rng.uniform(13, 300, 2)
+        far[0].flat[k], far[1].flat[k] = mag * np.cos(ang), mag * np.sin(ang)
+        near[0].flat[k], near[1].flat[k] = 1e11 * np.cos(ang), 1e11 * np.sin(ang)
+        mx, my, count, _ = exact_inverse(*far, (40, 40), x0=x[0], y0=x[0], step=step)
+        nx_, ny_, count_near, _ = exact_inverse(*near, (40, 40), x0=x[0], y0=x[0], step=step)
+        assert np.isfinite(mx).all() and np.isfinite(my).all()
+        cov = count > 0
+        assert (mx[cov] >= x[0] - 1e-6).all() and (mx[cov] <= x[-1] + 1e-6).all()
+        assert (my[cov] >= x[0] - 1e-6).all() and (my[cov] <= x[-1] + 1e-6).all()
+        same = count == count_near  # may differ only at pixels within ~1e-4 px of an edge
+        assert same.mean() > 0.995
+        both = cov & same
+        compared += both.sum()
+        np.testing.assert_allclose(mx[both], nx_[both], atol=2e-3)
+        np.testing.assert_allclose(my[both], ny_[both], atol=2e-3)
+        xy, frac, _, _ = exact_inverse(*far, (40, 40), x0=x[0], y0=x[0], step=step, fixed=True)
+        ref_xy, ref_frac = cv2.convertMaps(mx, my, cv2.CV_16SC2)
+        np.testing.assert_array_equal(xy, ref_xy)
+        np.testing.assert_array_equal(frac, ref_frac)
+    assert compared > 40 * 1000
+
+
 @pytest.mark.parametrize("kind", ["rgb", "grey", "rgba", "transparent", "cubic", "uint16"])
 def test_warp_equals_remap_of_the_map(image, handles16, kind):
     """warp() (fixed-point maps where the remap uses them, reused buffers) gives the pixels of
