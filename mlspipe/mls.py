@@ -16,6 +16,7 @@ import numpy as np
 from ._typing import ArrayLike, BoolArray, FloatArray
 from ._validate import as_points, positive, unit_normals
 from .kernels import imls as _imls
+from .kernels.cellgrid import block_cells
 
 __all__ = ["IMLSSurface", "APSSSurface", "MLSResult", "IMLSProjection", "RIMLSSurface", "Projection", "filter_normals",
            "rimls_smooth", "rimls_smoothing_surface", "MESHLAB_RIMLS"]
@@ -88,32 +89,9 @@ class _Cells(NamedTuple):
 
 
 def _cells(points: FloatArray, size: float, *, group: int = 2) -> _Cells:
-    """Group points in cubic cells of side ``size``, and the cells in blocks of ``group``^d.
-
-    Cells are numbered block by block, so that the cells of one block are consecutive.
-    """
-    lo = points.min(axis=0)
-    ijk = np.floor((points - lo) / size).astype(np.int64)
-    gijk = ijk // group
-    span = gijk.max(axis=0) + 1
-    if np.prod(span.astype(float)) * group ** points.shape[1] < 2**62:
-        sub = np.ravel_multi_index((ijk - gijk * group).T, (group,) * points.shape[1])
-        key = np.ravel_multi_index(gijk.T, tuple(int(s) for s in span)) * group ** points.shape[1] + sub
-    else:  # pragma: no cover - astronomically many cells
-        key = np.unique(np.c_[gijk, ijk], axis=0, return_inverse=True)[1].ravel()
-    # any order within a cell will do (each query moves independently): numpy's default
-    # sort of int64 keys is several times faster than a stable one
-    order = np.argsort(key)
-    sk = key[order]
-    starts = np.flatnonzero(np.r_[True, sk[1:] != sk[:-1]])
-    first = order[starts]
-    cell_ptr = np.r_[starts, key.size].astype(np.int64)
-    centres = lo + (ijk[first] + 0.5) * size
-    g = gijk[first]
-    gstarts = np.flatnonzero(np.r_[True, (g[1:] != g[:-1]).any(axis=1)])
-    group_ptr = np.r_[gstarts, len(first)].astype(np.int64)
-    group_centres = lo + (g[gstarts] + 0.5) * (size * group)
-    return _Cells(order.astype(np.int64), cell_ptr, centres, group_ptr, group_centres)
+    """Group points in cubic cells of side ``size``, and the cells in blocks of ``group``^d
+    (:func:`mlspipe.kernels.cellgrid.block_cells`)."""
+    return _Cells(*block_cells(points, size, group))
 
 
 class _CellProjected:
@@ -208,33 +186,35 @@ class _CellProjected:
         radius = (self.support + margin + 0.5 * group * cell * np.sqrt(self.dim)) * _RADIUS_SLACK
         search = RadiusSearch(self.points, radius=radius)
         say = log.info if progress else log.debug
-        todo = np.arange(m)
+        todo = None  # the first round takes every query (no gathers)
         researched = 0
         rounds = 0
-        while todo.size:
-            start = out[todo]
+        while todo is None or todo.size:
+            start = q if todo is None else out[todo]
             cells = _cells(start, cell, group=group)
             ngroup = cells.group_ptr.size - 1
-            left = iterations - done[todo]
-            sub_out = start.copy()
-            sub_done = np.zeros(todo.size, np.int64)
-            sub_status = np.zeros(todo.size, np.int8)
+            left = np.full(m, iterations, np.int64) if todo is None else iterations - done[todo]
+            sub_out = out if todo is None else start.copy()
+            sub_done = done if todo is None else np.zeros(todo.size, np.int64)
+            sub_status = np.zeros(start.shape[0], np.int8)
             for rows, nb in search.query_chunks(cells.group_centres, target_pairs=target_pairs, first_chunk=512):
                 g_lo, g_hi = cells.group_ptr[rows.start], cells.group_ptr[rows.stop]
                 c_ptr = cells.cell_ptr[g_lo:g_hi + 1]
                 per_group = np.diff(cells.group_ptr[rows.start:rows.stop + 1])  # cells of each block
                 groups = np.repeat(np.arange(rows.stop - rows.start), per_group)
                 sel = cells.order[c_ptr[0]:c_ptr[-1]]
-                o, dn, st = _imls.imls_project_cells(
+                _imls.imls_project_cells(
                     start, self.points, self.normals, sel, c_ptr - c_ptr[0],
                     nb.indptr, nb.indices, sigma=self.sigma, cutoff=self.cutoff, margin=margin,
                     iterations=left, out=sub_out, groups=groups, centres=cells.centres[g_lo:g_hi],
-                    sphere=self._sphere, spherical=self._spherical)
-                sub_done[sel], sub_status[sel] = dn[sel], st[sel]
+                    sphere=self._sphere, spherical=self._spherical, done=sub_done, status=sub_status)
                 say("projection: cell blocks %d-%d of %d (%d queries, %.0f candidates per block)", rows.start,
                     rows.stop, ngroup, sel.size, nb.indices.size / max(rows.stop - rows.start, 1))
-            out[todo] = sub_out
-            done[todo] += sub_done
+            if todo is None:
+                todo = np.arange(m)
+            else:
+                out[todo] = sub_out
+                done[todo] += sub_done
             undefined[todo[sub_status == 1]] = True
             todo = todo[sub_status == 2]
             researched += todo.size

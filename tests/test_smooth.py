@@ -83,6 +83,47 @@ def test_cell_kernel_shared_lists_and_shells_change_nothing(rng):
                            **kw)
 
 
+def _brute_force_blocks(points, size, group):
+    """Reference grouping: every point's cell and block from floor((p - lo) / size), in Python."""
+    lo = points.min(axis=0)
+    cells = {}
+    for i, x in enumerate(points):
+        ijk = tuple(int(v) for v in np.floor((x - lo) / size))
+        cells.setdefault(ijk, []).append(i)
+    # blocks in row-major order of their coordinates, cells by their offset in the block
+    keyed = sorted(cells, key=lambda c: (tuple(v // group for v in c), tuple(v % group for v in c)))
+    return lo, keyed, cells
+
+
+@pytest.mark.parametrize("case", ["surface", "outlier", "plane"])
+def test_block_cells_equal_a_brute_force_grouping(rng, case):
+    """The projection's query cells (numba keys and a counting sort; with a far outlier the
+    occupied blocks are numbered instead of the bounding box's): the same cells, members,
+    centres and blocks as the grouping written out in Python."""
+    from mlspipe.kernels.cellgrid import block_cells
+
+    points = unit_sphere_points(rng, 3000)
+    if case == "outlier":  # 1e14 cells along x: far too many for a dense table
+        points[17] = [1e13, -3.0, 2.0]
+    if case == "plane":
+        points = points[:, :2]
+    size, group = 0.1, 2
+    order, cell_ptr, centres, group_ptr, group_centres = block_cells(points, size, group)
+    lo, keyed, cells = _brute_force_blocks(points, size, group)
+    assert sorted(order.tolist()) == list(range(len(points)))
+    assert len(cell_ptr) - 1 == len(keyed)
+    for c, ijk in enumerate(keyed):
+        assert sorted(order[cell_ptr[c]:cell_ptr[c + 1]].tolist()) == cells[ijk]
+        np.testing.assert_allclose(centres[c], lo + (np.array(ijk) + 0.5) * size, rtol=1e-15, atol=0)
+    blocks = [tuple(v // group for v in ijk) for ijk in keyed]
+    starts = [c for c in range(len(keyed)) if c == 0 or blocks[c] != blocks[c - 1]]
+    assert group_ptr.tolist() == starts + [len(keyed)]
+    for b, c in enumerate(starts):
+        np.testing.assert_allclose(group_centres[b], lo + (np.array(blocks[c]) + 0.5) * size * group, rtol=1e-15)
+    with pytest.raises(ValueError, match="power of two"):
+        block_cells(points, size, 3)
+
+
 def test_projection_agrees_with_field_evaluation(rng):
     p = unit_sphere_points(rng, 400)
     surf = IMLSSurface(p, p, sigma=0.25)

@@ -26,12 +26,14 @@ cells in z).
 
 from __future__ import annotations
 
+import math
+
 import numba
 import numpy as np
 
 from .._typing import FloatArray
 
-__all__ = ["build_grid", "knn_sqdist", "knn_cell_size"]
+__all__ = ["build_grid", "block_cells", "knn_sqdist", "knn_cell_size"]
 
 # Dense cell tables are capped at this many cells per point (plus a floor): beyond
 # that the cell is enlarged, which only adds candidates, never loses neighbours.
@@ -99,6 +101,153 @@ def build_grid(points: FloatArray, cell: float):
         cell *= 1.25 * (float(np.prod(dims)) / cap) ** (1.0 / 3.0)
     start, order = _counting_sort(points, lo, cell, dims)
     return lo, cell, dims, start, order
+
+
+@numba.njit(cache=True)
+def _bounds(points):
+    """Per-axis minimum and maximum (numpy's ``min(axis=0)`` of an (n, 3) array is strided and slow)."""
+    n, d = points.shape
+    lo = points[0].copy()
+    hi = points[0].copy()
+    for p in range(1, n):
+        for a in range(d):
+            x = points[p, a]
+            lo[a] = min(lo[a], x)
+            hi[a] = max(hi[a], x)
+    return lo, hi
+
+
+@numba.njit(cache=True)
+def _block_keys(points, lo, size, shift, span):
+    """Sort key of each (3D) point: its block of 2^shift cells a side in row-major order, then its cell in it."""
+    n = points.shape[0]
+    mask = (1 << shift) - 1
+    key = np.empty(n, np.int64)
+    for p in range(n):
+        b = 0
+        c = 0
+        for a in range(3):
+            t = np.int64((points[p, a] - lo[a]) / size)  # floor: lo is the minimum
+            b = b * span[a] + (t >> shift)
+            c = (c << shift) | (t & mask)
+        key[p] = (b << (3 * shift)) | c
+    return key
+
+
+@numba.njit(cache=True)
+def _counting_order(key, nkeys):
+    """Indices that sort ``key`` (values in [0, nkeys)), stable."""
+    counts = np.zeros(nkeys + 1, np.int64)
+    for k in key:
+        counts[k + 1] += 1
+    for i in range(nkeys):
+        counts[i + 1] += counts[i]
+    order = np.empty(key.size, np.int64)
+    for p in range(key.size):
+        k = key[p]
+        order[counts[k]] = p
+        counts[k] += 1
+    return order
+
+
+@numba.njit(cache=True)
+def _block_tables(points, order, key, lo, size, shift):
+    """Cell and block tables of the points sorted by :func:`_block_keys`."""
+    n, d = points.shape
+    bshift = 3 * shift
+    ncell = 0
+    nblock = 0
+    prev = -1
+    for k in range(n):
+        kk = key[order[k]]
+        if kk != prev:
+            ncell += 1
+            if prev < 0 or (kk >> bshift) != (prev >> bshift):
+                nblock += 1
+        prev = kk
+    cell_ptr = np.empty(ncell + 1, np.int64)
+    centres = np.empty((ncell, d))
+    group_ptr = np.empty(nblock + 1, np.int64)
+    group_centres = np.empty((nblock, d))
+    c = -1
+    b = -1
+    prev = -1
+    for k in range(n):
+        q = order[k]
+        kk = key[q]
+        if kk == prev:
+            continue
+        c += 1
+        cell_ptr[c] = k
+        new_block = prev < 0 or (kk >> bshift) != (prev >> bshift)
+        prev = kk
+        if new_block:
+            b += 1
+            group_ptr[b] = c
+        for a in range(d):
+            t = np.floor((points[q, a] - lo[a]) / size)  # the cell of the keys, as a float
+            centres[c, a] = lo[a] + (t + 0.5) * size
+            if new_block:
+                group_centres[b, a] = lo[a] + (np.floor(t / (1 << shift)) + 0.5) * (size * (1 << shift))
+    cell_ptr[ncell] = n
+    group_ptr[nblock] = ncell
+    return cell_ptr, centres, group_ptr, group_centres
+
+
+def block_cells(points: FloatArray, size: float, group: int = 2):
+    """Group points in cubic cells of side ``size``, and the cells in blocks of ``group``^d cells.
+
+    Cells are numbered block by block (blocks in row-major order of their grid
+    coordinates), so that the cells of one block are consecutive.
+
+    Parameters
+    ----------
+    points : (n, d) float64 ndarray
+        Finite points, ``n >= 1``, ``d`` = 2 or 3.
+    size : float
+        Cell side (> 0).
+    group : int
+        Cells per block along each axis, a power of two (default 2).
+
+    Returns
+    -------
+    order : (n,) int64 ndarray
+        Point indices sorted by block, then by cell (by index within a cell).
+    cell_ptr : (ncell + 1,) int64 ndarray
+        The points of cell c are ``order[cell_ptr[c]:cell_ptr[c + 1]]``.
+    centres : (ncell, d) float64 ndarray
+        Cell centres.
+    group_ptr : (nblock + 1,) int64 ndarray
+        The cells of block g are ``group_ptr[g]:group_ptr[g + 1]``.
+    group_centres : (nblock, d) float64 ndarray
+        Block centres.
+    """
+    points = np.ascontiguousarray(points, np.float64)
+    n, d = points.shape
+    if d not in (2, 3) or n < 1:
+        raise ValueError(f"points must be (n, 2) or (n, 3) with n >= 1, got {points.shape}")
+    group = int(group)
+    if group < 1 or group & (group - 1):
+        raise ValueError(f"group must be a power of two, got {group}")
+    shift = group.bit_length() - 1
+    size = float(size)
+    p3 = points if d == 3 else np.ascontiguousarray(np.c_[points, np.zeros(n)])  # one layer of cells in z
+    lo, hi = _bounds(p3)
+    blocks = np.floor(np.floor((hi - lo) / size) / group) + 1  # per axis, as floats
+    nkeys = float(np.prod(blocks)) * group ** 3
+    if nkeys <= _CELLS_PER_POINT * n + _MIN_CELLS:
+        key = _block_keys(p3, lo, size, shift, blocks.astype(np.int64))
+        order = _counting_order(key, int(nkeys))
+    else:
+        # a sparse table (outliers far away, or astronomically many cells): the occupied
+        # blocks numbered in the same order, so the keys stay below n group^3
+        t = np.floor((p3 - lo) / size)
+        g = np.floor(t / group)
+        sub = ((t - g * group).astype(np.int64) << np.array([2 * shift, shift, 0])).sum(axis=1)
+        block = np.unique(g, axis=0, return_inverse=True)[1].ravel()
+        key = (block << (3 * shift)) | sub
+        order = _counting_order(key, int(block.max() + 1) << (3 * shift))
+    return (order,) + _block_tables(points, order, key, lo[:d].copy(), size, shift)
 
 
 @numba.njit(cache=True)

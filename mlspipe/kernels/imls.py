@@ -493,7 +493,8 @@ def imls_project_cells(queries: FloatArray, points: FloatArray, normals: FloatAr
                        cell_ptr: IntArray, cand_ptr: IntArray, cand_idx: IntArray, *, sigma: float,
                        cutoff: float, margin: float, iterations, out: FloatArray | None = None,
                        groups: IntArray | None = None, centres: FloatArray | None = None,
-                       shells: int = 16, sphere: bool = False, spherical: float = 1.0
+                       shells: int = 16, sphere: bool = False, spherical: float = 1.0,
+                       done: IntArray | None = None, status: np.ndarray | None = None
                        ) -> tuple[FloatArray, IntArray, np.ndarray]:
     r"""Project queries onto the IMLS zero set (or the APSS surface), several steps per query in one call.
 
@@ -546,6 +547,9 @@ def imls_project_cells(queries: FloatArray, points: FloatArray, normals: FloatAr
     spherical : float
         With ``sphere``: factor on the fitted curvature (1 a sphere fit, default;
         0 a plane fit through the weighted mean with the weighted mean normal).
+    done, status : (m,) int64 and int8 ndarrays, optional
+        Output arrays for the two counts below (default: new zero arrays); only the
+        queries listed in ``order`` are written, so one pair serves several calls.
 
     Returns
     -------
@@ -565,17 +569,23 @@ def imls_project_cells(queries: FloatArray, points: FloatArray, normals: FloatAr
                                         cand_idx, sigma=sigma, cutoff=cutoff, margin=margin,
                                         iterations=iterations, out=None if out is None else _pad_z(out),
                                         groups=groups, centres=None if centres is None else _pad_z(centres),
-                                        shells=shells, sphere=sphere, spherical=spherical)
+                                        shells=shells, sphere=sphere, spherical=spherical, done=done,
+                                        status=status)
         if out is None:
             out = o3[:, :2].copy()
         else:
             out[:] = o3[:, :2]
         return out, dn, st
-    iters = np.broadcast_to(np.asarray(iterations, np.int64), (m,)).copy()
+    iters = np.asarray(iterations, np.int64)
+    iters = np.full(m, iters) if iters.ndim == 0 else np.ascontiguousarray(iters)
+    if iters.shape != (m,):
+        raise ValueError(f"iterations must be an int or ({m},) ints, got shape {iters.shape}")
     if out is None:
         out = q.copy()
-    done = np.zeros(m, np.int64)
-    status = np.zeros(m, np.int8)
+    done = np.zeros(m, np.int64) if done is None else done
+    status = np.zeros(m, np.int8) if status is None else status
+    if done.shape != (m,) or done.dtype != np.int64 or status.shape != (m,) or status.dtype != np.int8:
+        raise ValueError(f"done and status must be ({m},) int64 and int8 arrays")
     ncell = len(cell_ptr) - 1
     groups = np.arange(ncell) if groups is None else np.ascontiguousarray(groups, np.int64)
     if groups.shape != (ncell,) or (ncell and (groups.min() < 0 or groups.max() >= len(cand_ptr) - 1)):
