@@ -26,7 +26,6 @@ cells in z).
 
 from __future__ import annotations
 
-
 import numba
 import numpy as np
 
