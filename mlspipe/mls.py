@@ -241,7 +241,8 @@ class IMLSSurface(_CellProjected):
     sigma : float
         Gaussian width, in the units of ``points``.
     cutoff : float, optional
-        Support radius in units of ``sigma`` (default 3).
+        Support radius in units of ``sigma`` (default 3); :meth:`project` accepts at
+        most 6 (``mlspipe.kernels.imls.EXPNEG_MAX_CUTOFF``).
 
     Examples
     --------
@@ -320,7 +321,8 @@ class APSSSurface(_CellProjected):
     sigma : float
         Gaussian width, in the units of ``points``.
     cutoff : float, optional
-        Support radius in units of ``sigma`` (default 3).
+        Support radius in units of ``sigma`` (default 3); :meth:`project` accepts at
+        most 6 (``mlspipe.kernels.imls.EXPNEG_MAX_CUTOFF``).
     spherical : float, optional
         Factor on the fitted curvature :math:`u_4` (MeshLab's "spherical parameter"):
         1 a sphere fit (default), 0 a plane fit.

@@ -52,6 +52,40 @@ def test_projection_equals_brute_force_loop(rng):
     assert surf.project(q, iterations=3, margin=0.005, cell=0.05).researched > 0
 
 
+def test_kernel_exp_is_accurate_over_its_range():
+    """The projection's branch-free exp (a degree-9 polynomial and six squarings) against
+    numpy's: relative error below 1e-12 for every exponent up to 36 (cutoff 6)."""
+    import numba
+
+    from mlspipe.kernels.imls import EXPNEG_MAX_CUTOFF, _expneg
+
+    @numba.njit(fastmath=True)
+    def evaluate(y):
+        out = np.empty_like(y)
+        for i in range(y.size):
+            out[i] = _expneg(y[i])
+        return out
+
+    y = np.r_[np.linspace(0.0, EXPNEG_MAX_CUTOFF**2, 1_000_001), 1e-300, 0.5 ** 60]
+    rel = np.abs(evaluate(y) / np.exp(-y) - 1.0)
+    assert rel.max() < 1e-12  # measured 1.5e-13
+
+
+@pytest.mark.parametrize("cutoff", [1.5, 5.0, 6.0])
+def test_projection_equals_brute_force_at_other_cutoffs(rng, cutoff):
+    """Cutoffs beyond 4 sigma used to clamp the kernel's exp at exp(-16) (errors of 4e-7 at
+    cutoff 4.5); up to 6 they are exact now, and beyond that the projection refuses."""
+    p = unit_sphere_points(rng, 500)
+    n = p + 0.2 * rng.standard_normal(p.shape)
+    q = 1.05 * unit_sphere_points(rng, 40)
+    surf = IMLSSurface(p, n, sigma=0.1, cutoff=cutoff)
+    got = surf.project(q, iterations=2)
+    want = np.array([brute_force_projection(p, surf.normals, x, sigma=0.1, cutoff=cutoff, iterations=2) for x in q])
+    np.testing.assert_allclose(got.positions, want, rtol=0, atol=1e-11)
+    with pytest.raises(ValueError, match="cutoff"):
+        IMLSSurface(p, n, sigma=0.1, cutoff=6.5).project(q)
+
+
 def test_cell_kernel_shared_lists_and_shells_change_nothing(rng):
     """Cells sharing one candidate list, each keeping only the shells of candidates that can
     reach its queries, give the same steps as the full list: for any point given as the

@@ -89,7 +89,7 @@ def register(sub: argparse._SubParsersAction) -> None:
                         "own normals, bilateral-filtered, one pass; --iterations are then passes over the mesh and "
                         f"--max-iters the steps per vertex within a pass); auto = {AUTO_METHOD} without a sigma, "
                         "imls with one")
-    p.add_argument("--cutoff", type=float, default=3.0, help="kernel support in units of sigma")
+    p.add_argument("--cutoff", type=float, default=3.0, help="kernel support in units of sigma (at most 6)")
     p.add_argument("--info", default=None, help="also write the parameters used and counts as JSON here")
     g = add_rimls_options(p)
     g.add_argument("--normal-filter", choices=["on", "off"], default="on",

@@ -236,22 +236,31 @@ def imls_grid(x: FloatArray, y: FloatArray, points: FloatArray, normals: FloatAr
 
 # --- projection onto the zero set: v <- v - f(v) grad f(v) ------------------------------
 
-#: Largest r/sigma for which :func:`_expneg` is accurate to 1e-12 (relative).
-EXPNEG_MAX_CUTOFF = 4.0
+#: Largest r/sigma for which :func:`_expneg` is accurate to 1e-12 (relative): the
+#: projection's kernels accept cutoffs up to this.
+EXPNEG_MAX_CUTOFF = 6.0
+
+# exp(-z) on [0, 36/64]: the degree-9 polynomial interpolating it at the Chebyshev nodes
+# (computed in 40-digit arithmetic; error below 3e-15, against 9e-10 for the Taylor polynomial of
+# the same degree)
+_E0, _E1, _E2, _E3, _E4 = (0.9999999999999987, -0.9999999999995401, 0.499999999972985, -0.16666666605038913,
+                           0.0416666595170147)
+_E5, _E6, _E7, _E8, _E9 = (-0.008333285597061885, 0.0013886942682746904, -0.00019791906282923117,
+                           2.403721270939044e-05, -2.0838782607272764e-06)
 
 
 @numba.njit(inline="always", fastmath=True, cache=True)
 def _expneg(y):
-    """exp(-y) for 0 <= y <= 16, relative error below 1e-12, branch-free and vectorisable.
+    """exp(-y) for 0 <= y <= 36, relative error below 1e-12, branch-free and vectorisable.
 
-    exp(-y) = exp(-y/32)^32: a degree-12 Taylor polynomial at z = y/32 <= 0.5
-    (remainder < 2e-14), then five squarings. numba has no vectorised exp here
-    (no SVML), and this is 6-7x faster than ``math.exp`` in the projection loop.
+    exp(-y) = exp(-y/64)^64: a degree-9 polynomial at z = y/64 <= 0.5625 (the Chebyshev
+    interpolant, error below 3e-15), then six squarings (which multiply the relative error by
+    64: 1.6e-13 at most, measured over [0, 36]). numba has no vectorised exp here (no
+    SVML), and this is several times faster than ``math.exp`` in the projection loop.
     """
-    z = min(y, 16.0) * 0.03125
-    p = 1.0 - z * (1.0 - z * (1.0 / 2 - z * (1.0 / 6 - z * (1.0 / 24 - z * (1.0 / 120 - z * (
-        1.0 / 720 - z * (1.0 / 5040 - z * (1.0 / 40320 - z * (1.0 / 362880 - z * (
-            1.0 / 3628800 - z * (1.0 / 39916800 - z * (1.0 / 479001600))))))))))))
+    z = min(y, 36.0) * 0.015625
+    p = _E0 + z * (_E1 + z * (_E2 + z * (_E3 + z * (_E4 + z * (_E5 + z * (_E6 + z * (_E7 + z * (_E8 + z * _E9))))))))
+    p = p * p
     p = p * p
     p = p * p
     p = p * p
@@ -529,7 +538,8 @@ def imls_project_cells(queries: FloatArray, points: FloatArray, normals: FloatAr
     order, cell_ptr, cand_ptr, cand_idx : int64 ndarrays
         The cells, as above. Queries not listed in ``order`` are left untouched.
     sigma, cutoff : float
-        Kernel width and support in units of sigma.
+        Kernel width and support in units of sigma (``cutoff`` at most
+        ``EXPNEG_MAX_CUTOFF`` = 6, the range of the kernel's exp).
     margin : float
         How far a query may move before its candidate list is no longer valid.
     iterations : int or (m,) int array
@@ -562,6 +572,8 @@ def imls_project_cells(queries: FloatArray, points: FloatArray, normals: FloatAr
         the cut-off, or with ``sphere`` no sphere fit: the query stays where it was);
         2 moved beyond ``margin``.
     """
+    if not 0.0 < cutoff <= EXPNEG_MAX_CUTOFF:
+        raise ValueError(f"cutoff must be in (0, {EXPNEG_MAX_CUTOFF:g}] for the projection (its exp), got {cutoff}")
     q = np.ascontiguousarray(queries, np.float64)
     m, d = q.shape
     if d == 2:  # the 3D kernel with z = 0 everywhere is exactly the 2D computation

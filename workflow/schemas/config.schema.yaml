@@ -92,9 +92,9 @@ properties:
       cutoff:
         type: number
         exclusiveMinimum: 0
-        maximum: 4
+        maximum: 6
         default: 3.0
-        description: Support of the truncated Gaussian, in units of σ.
+        description: Support of the truncated Gaussian, in units of σ (at most 6, the range of the projection's exp).
       format:
         type: string
         enum: [ply, "off", obj]
