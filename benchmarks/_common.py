@@ -209,6 +209,57 @@ def machine_line() -> str:
     return ", ".join(parts)
 
 
+_PROBE = []
+
+
+def _probe_kernel():
+    if _PROBE:
+        return _PROBE[0]
+    import numba
+
+    @numba.njit(parallel=True, fastmath=True)
+    def kernel(n):
+        # a compute-bound loop like the projection's (a polynomial per element, in SIMD lanes)
+        total = 0.0
+        for i in numba.prange(n):
+            z = (i % 1024) * (1.0 / 2048)
+            p = 1.0 + z * (1.0 + z * (0.5 + z * (1.0 / 6 + z * (1.0 / 24 + z * (1.0 / 120)))))
+            total += p * p
+        return total
+
+    _PROBE.append(kernel)
+    return kernel
+
+
+def core_probe(n: int = 1 << 26, repeat: int = 7) -> str:
+    """One line: a fixed compute loop on 1 thread and on all threads, fastest of ``repeat``.
+
+    Printed before and after a benchmark's timings: on this 2-vCPU machine the second
+    core is sometimes not fully ours (the parallel speed-up then drops well below 2),
+    and every multi-threaded number of the run with it, while single-threaded
+    references (MeshLab's filters) hardly change.
+    """
+    import numba
+
+    kernel = _probe_kernel()
+    threads = numba.get_num_threads()
+    kernel(1024)
+    times = {}
+    try:
+        for t in (1, threads):
+            numba.set_num_threads(t)
+            best = float("inf")
+            for _ in range(repeat):
+                t0 = time.perf_counter()
+                kernel(n)
+                best = min(best, time.perf_counter() - t0)
+            times[t] = best
+    finally:
+        numba.set_num_threads(threads)
+    return (f"core probe: 1 thread {times[1] * 1e3:.1f} ms, {threads} threads {times[threads] * 1e3:.1f} ms "
+            f"(speed-up {times[1] / times[threads]:.2f}), load average {os.getloadavg()[0]:.2f}")
+
+
 def bunny_levels(levels: int = 3):
     """The pymeshlab bunny (28,088 vertices) and its midpoint subdivisions (112k, 449k, ...).
 

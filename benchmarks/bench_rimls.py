@@ -34,7 +34,7 @@ import os
 
 import numba
 import numpy as np
-from _common import Runs, best_time, bunny_levels, machine_line, print_table
+from _common import Runs, best_time, bunny_levels, core_probe, machine_line, print_table
 
 from mlspipe.metrics import bbox_diagonal
 from mlspipe.mls import RIMLSSurface
@@ -47,6 +47,7 @@ def main(argv=None) -> None:
     args = ap.parse_args(argv)
     print(machine_line())
     print(f"load average before: {' '.join(f'{x:.2f}' for x in os.getloadavg())}")
+    print(core_probe())
     rows = []
     runs = Runs()  # all times first, then the peak memory of each call (a second pass)
     for v, _, n in bunny_levels(args.levels):
@@ -72,6 +73,7 @@ def main(argv=None) -> None:
                  "within 1e-4 diag", "max diff / diag"], rows,
                 title="RIMLS projection at MeshLab's settings (bunny and midpoint subdivisions)")
     print(f"load average after: {' '.join(f'{x:.2f}' for x in os.getloadavg())}")
+    print(core_probe())
 
 
 if __name__ == "__main__":

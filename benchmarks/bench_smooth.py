@@ -25,7 +25,7 @@ import time
 
 import numpy as np
 
-from _common import Memory, Runs, bunny_levels, machine_line, print_table
+from _common import Memory, Runs, bunny_levels, core_probe, machine_line, print_table
 
 
 def speed(levels: int, repeat: int, million: bool) -> None:
@@ -36,6 +36,7 @@ def speed(levels: int, repeat: int, million: bool) -> None:
     rows = []
     base = None
     meshes = bunny_levels(levels)
+    probes = [core_probe()]  # is the second core ours? (before and after the timings)
     runs = Runs()  # all times first, then the peak memory of each call (a second pass)
     for v, f, n in meshes:
         e = mean_edge_length(v, f)
@@ -69,8 +70,11 @@ def speed(levels: int, repeat: int, million: bool) -> None:
         surf.project(v[:2000], iterations=1)
         dt, mem, _ = runs.measure(lambda surf=surf, v=v: surf.project(v, iterations=5), repeat=1, warmup=0)
         big = [[len(v), f"{dt:.2f}", f"{dt / 5 / len(v) * 1e6:.3f}", mem]]
+    probes.append(core_probe())
     runs.measure_memory()
     print(f"\n{machine_line()}")
+    for when, line in zip(("before", "after"), probes):
+        print(f"{line} ({when} the timings)")
     print_table(["vertices", "ours 1 it (s)", "ours 5 it (s)", "µs/vertex/it (5 it)", "µs/vertex/extra it",
                  "per-vertex cost vs 28k", "ours peak MB", "MeshLab RIMLS (s)", "MeshLab APSS (s)",
                  "MeshLab Taubin (s)", "RIMLS / ours 5 it", "MeshLab peak MB", "searched again"], rows,

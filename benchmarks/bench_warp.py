@@ -29,6 +29,7 @@ import cv2
 import numba
 import numpy as np
 
+from _common import core_probe
 from mlspipe.kernels.deform import deform
 from mlspipe.warp import ImageWarper, _axis, exact_inverse, upsample
 
@@ -106,6 +107,7 @@ def main() -> None:
           f"OpenCV {cv2.__version__} ({cv2.getNumThreads()} threads), numpy {np.__version__}, "
           f"{os.cpu_count()} cores")
     print(f"# load average at start: {os.getloadavg()[0]:.2f} (2 cores; > 0.5 means other work competes)")
+    print(f"# {core_probe()}")
     print()
     rows = []
 
@@ -203,6 +205,7 @@ def main() -> None:
     print(f"swap versus exact backward map (rigid, 512², per pixel): median {np.median(d):.2f} px, "
           f"p99 {np.percentile(d, 99):.2f} px, max {d.max():.2f} px")
     print(f"load average at end: {os.getloadavg()[0]:.2f}")
+    print(f"{core_probe()} (at the end)")
 
 
 def _maps(bmap):
