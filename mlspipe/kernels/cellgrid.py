@@ -22,6 +22,10 @@ A grid is the tuple ``(lo, cell, dims, start, order)``:
 
 2D points are handled by the callers with a zero third coordinate (one layer of
 cells in z).
+
+:func:`block_cells` groups the *queries* of the IMLS/APSS projection the same way
+(cells, and blocks of cells that Open3D's KD-tree is searched around once); it returns
+tables of the occupied cells only.
 """
 
 from __future__ import annotations
