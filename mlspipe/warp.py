@@ -459,6 +459,34 @@ def _raster_kernel(FXf, FYf, nx, ny, x0, y0, step, row_lo, row_hi, nbands, fixed
 _FAR_NODE = 1e12
 
 
+@numba.njit(parallel=True, cache=True)
+def _node_extents(fx, fy):
+    """Per grid row of cells, the lowest and highest node y; whether all nodes are finite; the
+    largest |coordinate| (one pass instead of a dozen numpy reductions per warp)."""
+    ny, nx = fx.shape
+    rmin = np.empty(ny)
+    rmax = np.empty(ny)
+    rok = np.empty(ny, np.bool_)
+    rbig = np.empty(ny)
+    for j in numba.prange(ny):
+        a = np.inf
+        b = -np.inf
+        ok = True
+        big = 0.0
+        for i in range(nx):
+            x = fx[j, i]
+            y = fy[j, i]
+            ok &= (abs(x) < np.inf) & (abs(y) < np.inf)  # False for NaN too
+            big = max(big, abs(x), abs(y))
+            a = min(a, y)
+            b = max(b, y)
+        rmin[j] = a
+        rmax[j] = b
+        rok[j] = ok
+        rbig[j] = big
+    return np.minimum(rmin[:-1], rmin[1:]), np.maximum(rmax[:-1], rmax[1:]), rok.all(), rbig.max()
+
+
 def _pull_in(fx: FloatArray, fy: FloatArray) -> tuple[FloatArray, FloatArray]:
     """Nodes farther than ``_FAR_NODE`` from the origin, moved in to that distance along their direction.
 
@@ -518,15 +546,14 @@ def exact_inverse(fx: FloatArray, fy: FloatArray, shape: tuple[int, int], *, x0:
     fy = np.ascontiguousarray(fy, np.float64)
     if fx.shape != fy.shape or fx.ndim != 2 or min(fx.shape) < 2:
         raise ValueError(f"fx and fy must be equal (ny, nx) arrays with ny, nx >= 2, got {fx.shape}, {fy.shape}")
-    ext = np.array([fx.min(), fx.max(), fy.min(), fy.max()])  # NaN propagates
-    if not np.isfinite(ext).all():
+    lo, hi, finite, reach = _node_extents(fx, fy)
+    if not finite:
         raise ValueError("fx and fy must be finite")
-    if np.abs(ext).max() > _FAR_NODE:
+    if reach > _FAR_NODE:
         fx, fy = _pull_in(fx, fy)
+        lo, hi, _, _ = _node_extents(fx, fy)
     H, W = (int(v) for v in shape)
     ny, nx = fx.shape
-    lo = np.minimum(fy[:-1].min(axis=1), fy[1:].min(axis=1))
-    hi = np.maximum(fy[:-1].max(axis=1), fy[1:].max(axis=1))
     layout = _map_layout(H, W, fixed)
     if out is None:
         out = tuple(np.empty(s, d) for s, d in layout)

@@ -257,6 +257,15 @@ def test_fixed_point_maps_equal_opencvs_conversion(rng):
         np.testing.assert_array_equal(flipped, flipped2)
 
 
+@pytest.mark.parametrize("bad", [np.nan, np.inf, -np.inf])
+def test_exact_inverse_refuses_non_finite_nodes(bad):
+    for which in (0, 1):
+        f = [np.zeros((3, 4)), np.zeros((3, 4))]
+        f[which][2, 1] = bad
+        with pytest.raises(ValueError, match="finite"):
+            exact_inverse(*f, (4, 4), x0=0, y0=0, step=1)
+
+
 def test_far_nodes_give_finite_maps_at_their_limit(rng):
     """Nodes 1e13 to 1e300 px away (finite, at most one per triangle): the maps stay finite,
     every covered pixel's source stays on the source grid, and the maps are those of the
