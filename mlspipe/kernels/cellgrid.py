@@ -55,28 +55,47 @@ def _cell_coord(x, lo, cell, dim):
 
 
 @numba.njit(cache=True)
+def _bounds(points):
+    """Per-axis minimum and maximum (numpy's ``min(axis=0)`` of an (n, 3) array is strided and slow)."""
+    n, d = points.shape
+    lo = points[0].copy()
+    hi = points[0].copy()
+    for p in range(1, n):
+        for a in range(d):
+            x = points[p, a]
+            lo[a] = min(lo[a], x)
+            hi[a] = max(hi[a], x)
+    return lo, hi
+
+
+@numba.njit(cache=True)
+def _counting_order(key, nkeys):
+    """Counting sort of integer keys in [0, nkeys), stable: ``(start, order)``, with the
+    points of key c at ``order[start[c]:start[c + 1]]``."""
+    start = np.zeros(nkeys + 1, np.int64)
+    for k in key:
+        start[k + 1] += 1
+    for c in range(nkeys):
+        start[c + 1] += start[c]
+    fill = start[:-1].copy()
+    order = np.empty(key.size, np.int64)
+    for p in range(key.size):
+        k = key[p]
+        order[fill[k]] = p
+        fill[k] += 1
+    return start, order
+
+
+@numba.njit(cache=True)
 def _counting_sort(points, lo, cell, dims):
     n = points.shape[0]
-    ncell = dims[0] * dims[1] * dims[2]
     cid = np.empty(n, np.int64)
-    counts = np.zeros(ncell + 1, np.int64)
     for p in range(n):
         i = min(max(_cell_coord(points[p, 0], lo[0], cell, dims[0]), 0), dims[0] - 1)
         j = min(max(_cell_coord(points[p, 1], lo[1], cell, dims[1]), 0), dims[1] - 1)
         k = min(max(_cell_coord(points[p, 2], lo[2], cell, dims[2]), 0), dims[2] - 1)
-        c = i + dims[0] * (j + dims[1] * k)
-        cid[p] = c
-        counts[c + 1] += 1
-    for c in range(ncell):
-        counts[c + 1] += counts[c]
-    start = counts.copy()
-    fill = counts[:-1].copy()
-    order = np.empty(n, np.int64)
-    for p in range(n):
-        c = cid[p]
-        order[fill[c]] = p
-        fill[c] += 1
-    return start, order
+        cid[p] = i + dims[0] * (j + dims[1] * k)
+    return _counting_order(cid, dims[0] * dims[1] * dims[2])
 
 
 def build_grid(points: FloatArray, cell: float):
@@ -90,8 +109,8 @@ def build_grid(points: FloatArray, cell: float):
     """
     points = np.ascontiguousarray(points, np.float64)
     n = points.shape[0]
-    lo = points.min(axis=0)
-    span = points.max(axis=0) - lo
+    lo, hi = _bounds(points)
+    span = hi - lo
     cell = float(cell)
     if not (np.isfinite(cell) and cell > 0):
         raise ValueError(f"cell must be a finite number > 0, got {cell!r}")
@@ -103,20 +122,6 @@ def build_grid(points: FloatArray, cell: float):
         cell *= 1.25 * (float(np.prod(dims)) / cap) ** (1.0 / 3.0)
     start, order = _counting_sort(points, lo, cell, dims)
     return lo, cell, dims, start, order
-
-
-@numba.njit(cache=True)
-def _bounds(points):
-    """Per-axis minimum and maximum (numpy's ``min(axis=0)`` of an (n, 3) array is strided and slow)."""
-    n, d = points.shape
-    lo = points[0].copy()
-    hi = points[0].copy()
-    for p in range(1, n):
-        for a in range(d):
-            x = points[p, a]
-            lo[a] = min(lo[a], x)
-            hi[a] = max(hi[a], x)
-    return lo, hi
 
 
 @numba.njit(cache=True)
@@ -134,22 +139,6 @@ def _block_keys(points, lo, size, shift, span):
             c = (c << shift) | (t & mask)
         key[p] = (b << (3 * shift)) | c
     return key
-
-
-@numba.njit(cache=True)
-def _counting_order(key, nkeys):
-    """Indices that sort ``key`` (values in [0, nkeys)), stable."""
-    counts = np.zeros(nkeys + 1, np.int64)
-    for k in key:
-        counts[k + 1] += 1
-    for i in range(nkeys):
-        counts[i + 1] += counts[i]
-    order = np.empty(key.size, np.int64)
-    for p in range(key.size):
-        k = key[p]
-        order[counts[k]] = p
-        counts[k] += 1
-    return order
 
 
 @numba.njit(cache=True)
@@ -239,7 +228,7 @@ def block_cells(points: FloatArray, size: float, group: int = 2):
     nkeys = float(np.prod(blocks)) * group ** 3
     if nkeys <= _CELLS_PER_POINT * n + _MIN_CELLS:
         key = _block_keys(p3, lo, size, shift, blocks.astype(np.int64))
-        order = _counting_order(key, int(nkeys))
+        order = _counting_order(key, int(nkeys))[1]
     else:
         # a sparse table (outliers far away, or astronomically many cells): the occupied
         # blocks numbered in the same order, so the keys stay below n group^3
@@ -248,7 +237,7 @@ def block_cells(points: FloatArray, size: float, group: int = 2):
         sub = ((t - g * group).astype(np.int64) << np.array([2 * shift, shift, 0])).sum(axis=1)
         block = np.unique(g, axis=0, return_inverse=True)[1].ravel()
         key = (block << (3 * shift)) | sub
-        order = _counting_order(key, int(block.max() + 1) << (3 * shift))
+        order = _counting_order(key, int(block.max() + 1) << (3 * shift))[1]
     return (order,) + _block_tables(points, order, key, lo[:d].copy(), size, shift)
 
 
