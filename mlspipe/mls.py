@@ -186,17 +186,18 @@ class _CellProjected:
         radius = (self.support + margin + 0.5 * group * cell * np.sqrt(self.dim)) * _RADIUS_SLACK
         search = RadiusSearch(self.points, radius=radius)
         say = log.info if progress else log.debug
-        todo = None  # the first round takes every query (no gathers)
+        todo = np.arange(m)
         researched = 0
         rounds = 0
-        while todo is None or todo.size:
-            start = q if todo is None else out[todo]
+        while todo.size:
+            first = rounds == 0  # every query, in order: the arrays themselves, no gathers
+            start = q if first else out[todo]
             cells = _cells(start, cell, group=group)
             ngroup = cells.group_ptr.size - 1
-            left = np.full(m, iterations, np.int64) if todo is None else iterations - done[todo]
-            sub_out = out if todo is None else start.copy()
-            sub_done = done if todo is None else np.zeros(todo.size, np.int64)
-            sub_status = np.zeros(start.shape[0], np.int8)
+            left = np.full(m, iterations, np.int64) if first else iterations - done[todo]
+            sub_out = out if first else start.copy()
+            sub_done = done if first else np.zeros(todo.size, np.int64)
+            sub_status = np.zeros(todo.size, np.int8)
             for rows, nb in search.query_chunks(cells.group_centres, target_pairs=target_pairs, first_chunk=512):
                 g_lo, g_hi = cells.group_ptr[rows.start], cells.group_ptr[rows.stop]
                 c_ptr = cells.cell_ptr[g_lo:g_hi + 1]
@@ -210,9 +211,7 @@ class _CellProjected:
                     sphere=self._sphere, spherical=self._spherical, done=sub_done, status=sub_status)
                 say("projection: cell blocks %d-%d of %d (%d queries, %.0f candidates per block)", rows.start,
                     rows.stop, ngroup, sel.size, nb.indices.size / max(rows.stop - rows.start, 1))
-            if todo is None:
-                todo = np.arange(m)
-            else:
+            if not first:
                 out[todo] = sub_out
                 done[todo] += sub_done
             undefined[todo[sub_status == 1]] = True
