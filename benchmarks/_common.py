@@ -14,6 +14,7 @@ import tracemalloc
 from pathlib import Path
 from typing import Callable, Sequence
 
+import numba
 import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
@@ -193,8 +194,6 @@ def machine_line() -> str:
     """One line naming the machine and library versions, printed above each table."""
     import platform
 
-    import numba
-
     import mlspipe
 
     parts = [f"{os.cpu_count()} cores", platform.python_version(), f"mlspipe {mlspipe.__version__}",
@@ -209,26 +208,15 @@ def machine_line() -> str:
     return ", ".join(parts)
 
 
-_PROBE = []
-
-
-def _probe_kernel():
-    if _PROBE:
-        return _PROBE[0]
-    import numba
-
-    @numba.njit(parallel=True, fastmath=True)
-    def kernel(n):
-        # a compute-bound loop like the projection's (a polynomial per element, in SIMD lanes)
-        total = 0.0
-        for i in numba.prange(n):
-            z = (i % 1024) * (1.0 / 2048)
-            p = 1.0 + z * (1.0 + z * (0.5 + z * (1.0 / 6 + z * (1.0 / 24 + z * (1.0 / 120)))))
-            total += p * p
-        return total
-
-    _PROBE.append(kernel)
-    return kernel
+@numba.njit(parallel=True, fastmath=True)
+def _probe_kernel(n):
+    # a compute-bound loop like the projection's (a polynomial per element, in SIMD lanes)
+    total = 0.0
+    for i in numba.prange(n):
+        z = (i % 1024) * (1.0 / 2048)
+        p = 1.0 + z * (1.0 + z * (0.5 + z * (1.0 / 6 + z * (1.0 / 24 + z * (1.0 / 120)))))
+        total += p * p
+    return total
 
 
 def core_probe(n: int = 1 << 26, repeat: int = 7) -> str:
@@ -239,11 +227,8 @@ def core_probe(n: int = 1 << 26, repeat: int = 7) -> str:
     and every multi-threaded number of the run with it, while single-threaded
     references (MeshLab's filters) hardly change.
     """
-    import numba
-
-    kernel = _probe_kernel()
     threads = numba.get_num_threads()
-    kernel(1024)
+    _probe_kernel(1024)
     times = {}
     try:
         for t in (1, threads):
@@ -251,7 +236,7 @@ def core_probe(n: int = 1 << 26, repeat: int = 7) -> str:
             best = float("inf")
             for _ in range(repeat):
                 t0 = time.perf_counter()
-                kernel(n)
+                _probe_kernel(n)
                 best = min(best, time.perf_counter() - t0)
             times[t] = best
     finally:
