@@ -225,7 +225,8 @@ def core_probe(n: int = 1 << 26, repeat: int = 7) -> str:
     Printed before and after a benchmark's timings: on this 2-vCPU machine the second
     core is sometimes not fully ours (the parallel speed-up then drops well below 2),
     and every multi-threaded number of the run with it, while single-threaded
-    references (MeshLab's filters) hardly change.
+    references (MeshLab's filters) hardly change. The line also names numba's
+    threading layer (OpenMP where libgomp is installed, else numba's work queue).
     """
     threads = numba.get_num_threads()
     _probe_kernel(1024)
@@ -242,7 +243,8 @@ def core_probe(n: int = 1 << 26, repeat: int = 7) -> str:
     finally:
         numba.set_num_threads(threads)
     return (f"core probe: 1 thread {times[1] * 1e3:.1f} ms, {threads} threads {times[threads] * 1e3:.1f} ms "
-            f"(speed-up {times[1] / times[threads]:.2f}), load average {os.getloadavg()[0]:.2f}")
+            f"(speed-up {times[1] / times[threads]:.2f}, {numba.threading_layer()} layer), "
+            f"load average {os.getloadavg()[0]:.2f}")
 
 
 def bunny_levels(levels: int = 3):

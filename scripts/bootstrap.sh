@@ -10,8 +10,10 @@ cd "$(dirname "$0")/.."
 VENV=${VENV:-.venv}
 PYTHON=${PYTHON:-python3}
 # libusb, EGL and GL are linked by open3d.pybind; Vulkan + Mesa run its offscreen renderer;
-# PyMeshLab's I/O and filter plugins link libOpenGL (without it they silently fail to load).
-SYSTEM_PACKAGES=(libusb-1.0-0 libvulkan1 mesa-vulkan-drivers libegl1 libgl1 libopengl0)
+# PyMeshLab's I/O and filter plugins link libOpenGL (without it they silently fail to load);
+# libgomp is numba's OpenMP threading layer (without it numba silently falls back to its
+# work queue, slower for the image warp's several short parallel loops).
+SYSTEM_PACKAGES=(libusb-1.0-0 libvulkan1 mesa-vulkan-drivers libegl1 libgl1 libopengl0 libgomp1)
 STAMP="$VENV/.mlspipe-installed"
 
 say() { printf 'bootstrap: %s\n' "$*" >&2; }
@@ -37,7 +39,7 @@ if command -v dpkg-query >/dev/null 2>&1; then
         fi
     fi
 else
-    say "not a Debian-like system: make sure libusb-1.0, libvulkan and a Vulkan driver (Mesa) are installed"
+    say "not a Debian-like system: make sure libusb-1.0, libvulkan, a Vulkan driver (Mesa) and libgomp are installed"
 fi
 
 # --- 2. virtual environment -----------------------------------------------------------
