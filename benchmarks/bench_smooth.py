@@ -57,7 +57,7 @@ def speed(levels: int, repeat: int, million: bool) -> None:
             base = per_it
         rows.append([len(v), f"{t1:.3f}", f"{t5:.3f}", f"{per_it:.3f}", f"{marginal:.3f}",
                      f"{per_it / base:.2f}", Memory(m1, m5), f"{tr:.2f}", f"{ta:.2f}", f"{tt:.3f}",
-                     f"{tr / t5:.1f}", Memory(mr, ma, mt), res.researched])
+                     f"{tr / t5:.1f}", Memory(mr, ma, mt), f"{res.relisted} / {res.researched}"])
         print(f"  timed {len(v)} vertices", flush=True)
     big = None
     if million:
@@ -77,7 +77,8 @@ def speed(levels: int, repeat: int, million: bool) -> None:
         print(f"{line} ({when} the timings)")
     print_table(["vertices", "ours 1 it (s)", "ours 5 it (s)", "µs/vertex/it (5 it)", "µs/vertex/extra it",
                  "per-vertex cost vs 28k", "ours peak MB", "MeshLab RIMLS (s)", "MeshLab APSS (s)",
-                 "MeshLab Taubin (s)", "RIMLS / ours 5 it", "MeshLab peak MB", "searched again"], rows,
+                 "MeshLab Taubin (s)", "RIMLS / ours 5 it", "MeshLab peak MB",
+                  "new lists / searched again"], rows,
                 title="IMLS projection, σ = 2 mean edge lengths (cut-off 3σ), 2 cores")
     if big:
         print_table(["vertices", "5 iterations (s)", "µs/vertex/it", "peak extra MB"], big,

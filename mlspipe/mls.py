@@ -71,13 +71,18 @@ class IMLSProjection(NamedTuple):
     iterations : (m,) int64 ndarray
         Steps made per query (fewer than asked only where not ``defined``).
     researched : int
-        Queries that moved farther than the search margin and were searched again.
+        Queries searched again (Open3D) because they moved beyond what their first
+        candidate list covers.
+    relisted : int
+        Times a query moved farther than the margin and made a new local list from the
+        candidate list it already had (no new search).
     """
 
     positions: FloatArray
     defined: BoolArray
     iterations: np.ndarray
     researched: int
+    relisted: int = 0
 
 
 class _Cells(NamedTuple):
@@ -135,14 +140,17 @@ class _CellProjected:
         query with no sample within the cut-off at some step stays where it is
         then and is reported in ``undefined``.
 
-        Queries are grouped in cubic cells of side ``cell``; each cell is searched
-        once (Open3D fixed-radius search around the cell's centre, radius
-        ``cutoff * sigma + margin + cell * sqrt(d) / 2``) and all steps of its
-        queries then run in one numba kernel on that candidate list, with the
-        exact cut-off test on recomputed distances. Queries that move farther
-        than ``margin`` from where they were searched are searched again from
-        their new place. Cells are processed in chunks of about ``target_pairs``
-        candidate pairs, so memory stays bounded.
+        Queries are grouped in cubic cells of side ``cell``, and the cells in blocks
+        of 2^d; each block is searched once (Open3D fixed-radius search around the
+        block's centre, radius ``cutoff * sigma + margin + cell * sqrt(d)``) and all
+        steps of its queries then run in one numba kernel on that candidate list:
+        each query keeps the candidates within ``cutoff * sigma + margin`` of it,
+        with the exact cut-off test on recomputed distances at every step. A query
+        that moves farther than ``margin`` from where its list was made makes a new
+        one from its block's candidates while they still hold every sample within
+        reach, and is searched again from its new place otherwise. Blocks are
+        processed in chunks of about ``target_pairs`` candidate pairs, so memory
+        stays bounded.
 
         Parameters
         ----------
@@ -151,7 +159,7 @@ class _CellProjected:
         iterations : int
             Projection steps (>= 0).
         margin : float, optional
-            Distance a query may move before it is searched again
+            Distance a query may move before its local list is made again
             (default ``sigma / 4``).
         cell : float, optional
             Side of the query cells (default ``2 * sigma``; larger cells search
@@ -183,10 +191,11 @@ class _CellProjected:
         group = 2
         # a block of group^d cells is searched once, around its centre; each cell then keeps
         # the block's candidates that can be within reach of its own queries (the kernel)
-        radius = (self.support + margin + 0.5 * group * cell * np.sqrt(self.dim)) * _RADIUS_SLACK
-        search = RadiusSearch(self.points, radius=radius)
+        covered = self.support + margin + 0.5 * group * cell * np.sqrt(self.dim)
+        search = RadiusSearch(self.points, radius=covered * _RADIUS_SLACK)
         say = log.info if progress else log.debug
         todo = np.arange(m)
+        relisted = np.zeros(m, np.int64)
         researched = 0
         rounds = 0
         while todo.size:
@@ -198,6 +207,7 @@ class _CellProjected:
             sub_out = out if first else start.copy()
             sub_done = done if first else np.zeros(todo.size, np.int64)
             sub_status = np.zeros(todo.size, np.int8)
+            sub_relisted = relisted if first else np.zeros(todo.size, np.int64)
             for rows, nb in search.query_chunks(cells.group_centres, target_pairs=target_pairs, first_chunk=512):
                 g_lo, g_hi = cells.group_ptr[rows.start], cells.group_ptr[rows.stop]
                 c_ptr = cells.cell_ptr[g_lo:g_hi + 1]
@@ -208,12 +218,14 @@ class _CellProjected:
                     start, self.points, self.normals, sel, c_ptr - c_ptr[0],
                     nb.indptr, nb.indices, sigma=self.sigma, cutoff=self.cutoff, margin=margin,
                     iterations=left, out=sub_out, groups=groups, centres=cells.centres[g_lo:g_hi],
-                    sphere=self._sphere, spherical=self._spherical, done=sub_done, status=sub_status)
+                    sphere=self._sphere, spherical=self._spherical, done=sub_done, status=sub_status,
+                    list_centres=cells.group_centres[rows], list_radius=covered, relisted=sub_relisted)
                 say("projection: cell blocks %d-%d of %d (%d queries, %.0f candidates per block)", rows.start,
                     rows.stop, ngroup, sel.size, nb.indices.size / max(rows.stop - rows.start, 1))
             if not first:
                 out[todo] = sub_out
                 done[todo] += sub_done
+                relisted[todo] += sub_relisted
             undefined[todo[sub_status == 1]] = True
             todo = todo[sub_status == 2]
             researched += todo.size
@@ -222,7 +234,7 @@ class _CellProjected:
                 say("projection: %d queries moved more than the margin %.3g; searching again", todo.size, margin)
             if rounds > iterations + 1:  # pragma: no cover - each round makes at least one step per query
                 raise RuntimeError("projection did not finish")
-        return IMLSProjection(out, ~undefined, done, researched)
+        return IMLSProjection(out, ~undefined, done, researched, int(relisted.sum()))
 
 
 class IMLSSurface(_CellProjected):

@@ -49,7 +49,10 @@ def test_projection_equals_brute_force_loop(rng):
             np.testing.assert_allclose(got.positions, want, rtol=0, atol=1e-11)
             assert got.defined.all()
             assert (got.iterations == iterations).all()
-    assert surf.project(q, iterations=3, margin=0.005, cell=0.05).researched > 0
+    # both ways of following a query that left its margin were taken above: a new local list
+    # from its block's candidates, and a new search where those no longer cover it
+    res = surf.project(q, iterations=3, margin=0.005, cell=0.05)
+    assert res.researched > 0 and res.relisted > 0
 
 
 def test_kernel_exp_is_accurate_over_its_range():

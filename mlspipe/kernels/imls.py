@@ -319,9 +319,30 @@ def _sphere_step(s0, sg, snx, sny, snz, stx, sty, stz, srr, spherical, inv_s2):
     return True, t * ux, t * uy, t * uz
 
 
+@numba.njit(inline="always", fastmath=True, cache=True)
+def _compact(x, y, z, nscan, cpx, cpy, cpz, cnx, cny, cnz, reach2, lpx, lpy, lpz, lnx, lny, lnz):
+    """Copy the first ``nscan`` candidates that lie within sqrt(reach2) of (x, y, z) to the
+    front of the ``l*`` arrays; returns how many. Branch-free (a branch here mispredicts
+    half the time): every candidate is written, the count advances only for those kept."""
+    m = 0
+    for j in range(nscan):
+        tx = x - cpx[j]
+        ty = y - cpy[j]
+        tz = z - cpz[j]
+        lpx[m] = cpx[j]
+        lpy[m] = cpy[j]
+        lpz[m] = cpz[j]
+        lnx[m] = cnx[j]
+        lny[m] = cny[j]
+        lnz[m] = cnz[j]
+        m += np.int64(tx * tx + ty * ty + tz * tz < reach2)
+    return m
+
+
 @numba.njit(parallel=True, cache=True, fastmath=True)
 def _imls_project_cells_kernel(queries, points, normals, order, cell_ptr, groups, cand_ptr, cand_idx, centres,
-                               nshell, inv_s2, r2max, margin, iters, out, done, status, sphere, spherical):
+                               nshell, inv_s2, r2max, margin, iters, out, done, status, sphere, spherical,
+                               list_centres, list_radius, relisted):
     """Project the queries of each cell, all steps at once, on the cell's candidates (3D).
 
     Each step is the IMLS step ``x - f grad f`` or, with ``sphere``, the projection onto
@@ -334,8 +355,15 @@ def _imls_project_cells_kernel(queries, points, normals, order, cell_ptr, groups
     a query at distance delta from the centre then compacts only the shells that can
     hold a sample within reach of it (triangle inequality: d <= reach + delta).
 
+    A query that moves farther than ``margin`` from where its local list was made, with
+    steps left, makes a new local list (counted in ``relisted``): from the cell's shells
+    while they hold every sample within reach of it (it is no farther from the centre
+    than the cell's farthest query was), else from the whole candidate list ``g`` while
+    that does (``list_radius > 0``: list ``g`` holds every sample within
+    ``list_radius`` of ``list_centres[g]``).
+
     ``status``: 0 finished, 1 undefined at some step (kept where it was then),
-    2 moved farther than ``margin`` from its start with steps left (needs a new search).
+    2 moved beyond what its candidate list covers with steps left (needs a new search).
     The loops are branch-free so that LLVM vectorises them (fastmath allows the
     reordered sums; all values are finite).
     """
@@ -353,6 +381,10 @@ def _imls_project_cells_kernel(queries, points, normals, order, cell_ptr, groups
         shell = np.zeros(ncand, np.int64)
         shell_end = np.zeros(ns + 2, np.int64)  # the last slot counts the dropped ones
         inv_shell = 0.0
+        ox = 0.0
+        oy = 0.0
+        oz = 0.0
+        big2 = 0.0
         if nshell > 0:
             ox = centres[c, 0]
             oy = centres[c, 1]
@@ -395,12 +427,16 @@ def _imls_project_cells_kernel(queries, points, normals, order, cell_ptr, groups
             cnx[k] = normals[i, 0]
             cny[k] = normals[i, 1]
             cnz[k] = normals[i, 2]
-        lpx = np.empty(nc)
-        lpy = np.empty(nc)
-        lpz = np.empty(nc)
-        lnx = np.empty(nc)
-        lny = np.empty(nc)
-        lnz = np.empty(nc)
+        nl = ncand if list_radius > 0.0 else nc  # a new local list may take any of the candidates
+        lpx = np.empty(nl)
+        lpy = np.empty(nl)
+        lpz = np.empty(nl)
+        lnx = np.empty(nl)
+        lny = np.empty(nl)
+        lnz = np.empty(nl)
+        bx = list_centres[g, 0]
+        by = list_centres[g, 1]
+        bz = list_centres[g, 2]
         for k in range(cell_ptr[c], cell_ptr[c + 1]):
             q = order[k]
             x0 = queries[q, 0]
@@ -408,31 +444,50 @@ def _imls_project_cells_kernel(queries, points, normals, order, cell_ptr, groups
             z0 = queries[q, 2]
             nscan = nc
             if nshell > 0:
-                delta2 = (x0 - centres[c, 0]) ** 2 + (y0 - centres[c, 1]) ** 2 + (z0 - centres[c, 2]) ** 2
-                lim2 = (reach + math.sqrt(delta2)) ** 2 * slack
+                lim2 = (reach + math.sqrt((x0 - ox) ** 2 + (y0 - oy) ** 2 + (z0 - oz) ** 2)) ** 2 * slack
                 nscan = shell_end[min(int(lim2 * inv_shell), nshell - 1) + 1]
-            m = 0
-            for j in range(nscan):  # branch-free compaction (a branch here mispredicts half the time)
-                tx = x0 - cpx[j]
-                ty = y0 - cpy[j]
-                tz = z0 - cpz[j]
-                lpx[m] = cpx[j]
-                lpy[m] = cpy[j]
-                lpz[m] = cpz[j]
-                lnx[m] = cnx[j]
-                lny[m] = cny[j]
-                lnz[m] = cnz[j]
-                m += np.int64(tx * tx + ty * ty + tz * tz < reach2)
+            m = _compact(x0, y0, z0, nscan, cpx, cpy, cpz, cnx, cny, cnz, reach2, lpx, lpy, lpz, lnx, lny, lnz)
             x = x0
             y = y0
             z = z0
             st_q = 0
             it = 0
+            nrel = 0
             while it < iters[q]:
                 # the local list holds every sample within reach of x only while |x - x0| <= margin
                 if (x - x0) ** 2 + (y - y0) ** 2 + (z - z0) ** 2 > margin2:
-                    st_q = 2
-                    break
+                    # a new one around x, from the cell's shells while they hold every sample
+                    # within reach of x, else from the whole candidate list while that does
+                    lim2 = (reach + math.sqrt((x - ox) ** 2 + (y - oy) ** 2 + (z - oz) ** 2)) ** 2 * slack
+                    if nshell > 0 and lim2 <= big2:
+                        nscan = shell_end[min(int(lim2 * inv_shell), nshell - 1) + 1]
+                        m = _compact(x, y, z, nscan, cpx, cpy, cpz, cnx, cny, cnz, reach2, lpx, lpy, lpz, lnx, lny,
+                                     lnz)
+                    elif math.sqrt((x - bx) ** 2 + (y - by) ** 2 + (z - bz) ** 2) + reach <= list_radius:
+                        if nshell == 0:  # the cell's arrays hold the whole list
+                            m = _compact(x, y, z, nc, cpx, cpy, cpz, cnx, cny, cnz, reach2, lpx, lpy, lpz, lnx, lny,
+                                         lnz)
+                        else:
+                            m = 0
+                            for j in range(ncand):
+                                i = cand_idx[c0 + j]
+                                tx = x - points[i, 0]
+                                ty = y - points[i, 1]
+                                tz = z - points[i, 2]
+                                lpx[m] = points[i, 0]
+                                lpy[m] = points[i, 1]
+                                lpz[m] = points[i, 2]
+                                lnx[m] = normals[i, 0]
+                                lny[m] = normals[i, 1]
+                                lnz[m] = normals[i, 2]
+                                m += np.int64(tx * tx + ty * ty + tz * tz < reach2)
+                    else:
+                        st_q = 2
+                        break
+                    x0 = x
+                    y0 = y
+                    z0 = z
+                    nrel += 1
                 s0 = 0.0
                 sg = 0.0
                 snx = 0.0
@@ -491,6 +546,7 @@ def _imls_project_cells_kernel(queries, points, normals, order, cell_ptr, groups
             out[q, 2] = z
             done[q] = it
             status[q] = st_q
+            relisted[q] = nrel
 
 
 def _pad_z(a):
@@ -503,8 +559,9 @@ def imls_project_cells(queries: FloatArray, points: FloatArray, normals: FloatAr
                        cutoff: float, margin: float, iterations, out: FloatArray | None = None,
                        groups: IntArray | None = None, centres: FloatArray | None = None,
                        shells: int = 16, sphere: bool = False, spherical: float = 1.0,
-                       done: IntArray | None = None, status: np.ndarray | None = None
-                       ) -> tuple[FloatArray, IntArray, np.ndarray]:
+                       done: IntArray | None = None, status: np.ndarray | None = None,
+                       list_centres: FloatArray | None = None, list_radius: float = 0.0,
+                       relisted: IntArray | None = None) -> tuple[FloatArray, IntArray, np.ndarray]:
     r"""Project queries onto the IMLS zero set (or the APSS surface), several steps per query in one call.
 
     Each step is :math:`x \leftarrow x - f(x)\,\nabla f(x)` with f, grad f of
@@ -523,7 +580,10 @@ def imls_project_cells(queries: FloatArray, points: FloatArray, normals: FloatAr
     can hold a sample within reach of it (the others are farther by the triangle
     inequality): the same result, fewer candidates touched.
     A query that moves farther than ``margin`` from its start while steps remain
-    stops there with status 2 (the caller searches again from there).
+    stops there with status 2 (the caller searches again from there), unless
+    ``list_centres`` and ``list_radius`` say that its candidate list still holds every
+    sample within reach of it: it then makes a new local list from that whole list and
+    goes on (counted in ``relisted``).
 
     With ``sphere`` each step instead moves x onto the algebraic sphere fitted at x
     to the samples within the cut-off, with the same Gaussian weights (APSS,
@@ -560,6 +620,13 @@ def imls_project_cells(queries: FloatArray, points: FloatArray, normals: FloatAr
     done, status : (m,) int64 and int8 ndarrays, optional
         Output arrays for the two counts below (default: new zero arrays); only the
         queries listed in ``order`` are written, so one pair serves several calls.
+    list_centres : (nlist, d) float64 ndarray, optional
+        With ``list_radius > 0``: candidate list ``g`` holds every sample within
+        ``list_radius`` of ``list_centres[g]`` (a radius search around it).
+    list_radius : float
+        See ``list_centres`` (default 0: a query that leaves its margin stops with status 2).
+    relisted : (m,) int64 ndarray, optional
+        Output: how often each listed query made a new local list from its candidate list.
 
     Returns
     -------
@@ -582,7 +649,9 @@ def imls_project_cells(queries: FloatArray, points: FloatArray, normals: FloatAr
                                         iterations=iterations, out=None if out is None else _pad_z(out),
                                         groups=groups, centres=None if centres is None else _pad_z(centres),
                                         shells=shells, sphere=sphere, spherical=spherical, done=done,
-                                        status=status)
+                                        status=status,
+                                        list_centres=None if list_centres is None else _pad_z(list_centres),
+                                        list_radius=list_radius, relisted=relisted)
         if out is None:
             out = o3[:, :2].copy()
         else:
@@ -602,6 +671,16 @@ def imls_project_cells(queries: FloatArray, points: FloatArray, normals: FloatAr
     groups = np.arange(ncell) if groups is None else np.ascontiguousarray(groups, np.int64)
     if groups.shape != (ncell,) or (ncell and (groups.min() < 0 or groups.max() >= len(cand_ptr) - 1)):
         raise ValueError(f"groups must be ({ncell},) indices of the {len(cand_ptr) - 1} candidate lists")
+    list_radius = float(list_radius)
+    if list_radius > 0.0:
+        list_centres = np.ascontiguousarray(list_centres, np.float64)
+        if list_centres.shape != (len(cand_ptr) - 1, 3):
+            raise ValueError(f"list_centres must be ({len(cand_ptr) - 1}, {d}), got {list_centres.shape}")
+    else:
+        list_radius, list_centres = 0.0, np.zeros((len(cand_ptr) - 1, 3))
+    relisted = np.zeros(m, np.int64) if relisted is None else relisted
+    if relisted.shape != (m,) or relisted.dtype != np.int64:
+        raise ValueError(f"relisted must be an ({m},) int64 array")
     if centres is None:
         nshell, centres = 0, np.zeros((1, 3))
     else:
@@ -616,5 +695,5 @@ def imls_project_cells(queries: FloatArray, points: FloatArray, normals: FloatAr
                                groups, np.ascontiguousarray(cand_ptr, np.int64),
                                np.ascontiguousarray(cand_idx, np.int64), centres, nshell,
                                1.0 / sigma**2, (cutoff * sigma) ** 2, float(margin), iters, out, done, status,
-                               bool(sphere), float(spherical))
+                               bool(sphere), float(spherical), list_centres, list_radius, relisted)
     return out, done, status
