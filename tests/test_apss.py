@@ -109,6 +109,22 @@ def test_queries_out_of_reach_stay_put(rng):
         APSSSurface(p, p, sigma=0.1, spherical=np.nan)
 
 
+@pytest.mark.parametrize("dim", [2, 3])
+def test_a_single_sample_in_reach_gives_its_tangent_plane(rng, dim):
+    """With one sample within the cut-off no sphere is determined (its weighted variance is 0;
+    the least-squares problem above is underdetermined and lstsq picks a minimum-norm sphere):
+    the step goes onto the plane through the sample with its normal (kernels/imls.py,
+    _sphere_step). The samples are 10 sigma apart, so each query sees only its own."""
+    p = 10.0 * np.eye(dim)[:dim]
+    n = rng.standard_normal((dim, dim))
+    n /= np.linalg.norm(n, axis=1, keepdims=True)
+    q = p + rng.uniform(-1.0, 1.0, p.shape)
+    got = APSSSurface(p, n, sigma=1.0).project(q, iterations=2)
+    want = q - np.einsum("ij,ij->i", q - p, n)[:, None] * n
+    np.testing.assert_allclose(got.positions, want, rtol=0, atol=1e-13)
+    assert got.defined.all()
+
+
 def test_automatic_smoothing_uses_the_sphere_fit():
     """Without sigma, smooth_arrays projects with APSS; ``method='imls'`` gives the constant fit
     of the same recipe. On a noisy sphere the sphere fit ends closer to the radius."""
