@@ -339,6 +339,30 @@ def _compact(x, y, z, nscan, cpx, cpy, cpz, cnx, cny, cnz, reach2, lpx, lpy, lpz
     return m
 
 
+@numba.njit(inline="always", fastmath=True, cache=True)
+def _compact_indexed(x, y, z, idx, points, normals, reach2, lpx, lpy, lpz, lnx, lny, lnz):
+    """:func:`_compact` over the samples ``idx`` of ``points`` and ``normals``."""
+    m = 0
+    for i in idx:
+        tx = x - points[i, 0]
+        ty = y - points[i, 1]
+        tz = z - points[i, 2]
+        lpx[m] = points[i, 0]
+        lpy[m] = points[i, 1]
+        lpz[m] = points[i, 2]
+        lnx[m] = normals[i, 0]
+        lny[m] = normals[i, 1]
+        lnz[m] = normals[i, 2]
+        m += np.int64(tx * tx + ty * ty + tz * tz < reach2)
+    return m
+
+
+@numba.njit(inline="always", cache=True)
+def _empty6(n):
+    """Six float64 arrays of length n: positions and normals, one array per coordinate."""
+    return np.empty(n), np.empty(n), np.empty(n), np.empty(n), np.empty(n), np.empty(n)
+
+
 @numba.njit(parallel=True, cache=True, fastmath=True)
 def _imls_project_cells_kernel(queries, points, normals, order, cell_ptr, groups, cand_ptr, cand_idx, centres,
                                nshell, inv_s2, r2max, margin, iters, out, done, status, sphere, spherical,
@@ -408,12 +432,7 @@ def _imls_project_cells_kernel(queries, points, normals, order, cell_ptr, groups
         nc = shell_end[ns]
         slot = shell_end[:ns].copy()
         # the cell's candidates, contiguous and by shell; then, per query, those within reach
-        cpx = np.empty(nc)
-        cpy = np.empty(nc)
-        cpz = np.empty(nc)
-        cnx = np.empty(nc)
-        cny = np.empty(nc)
-        cnz = np.empty(nc)
+        cpx, cpy, cpz, cnx, cny, cnz = _empty6(nc)
         for j in range(ncand):
             s = shell[j]
             if s >= ns:
@@ -428,12 +447,7 @@ def _imls_project_cells_kernel(queries, points, normals, order, cell_ptr, groups
             cny[k] = normals[i, 1]
             cnz[k] = normals[i, 2]
         nl = ncand if list_radius > 0.0 else nc  # a new local list may take any of the candidates
-        lpx = np.empty(nl)
-        lpy = np.empty(nl)
-        lpz = np.empty(nl)
-        lnx = np.empty(nl)
-        lny = np.empty(nl)
-        lnz = np.empty(nl)
+        lpx, lpy, lpz, lnx, lny, lnz = _empty6(nl)
         bx = list_centres[g, 0]
         by = list_centres[g, 1]
         bz = list_centres[g, 2]
@@ -468,19 +482,8 @@ def _imls_project_cells_kernel(queries, points, normals, order, cell_ptr, groups
                             m = _compact(x, y, z, nc, cpx, cpy, cpz, cnx, cny, cnz, reach2, lpx, lpy, lpz, lnx, lny,
                                          lnz)
                         else:
-                            m = 0
-                            for j in range(ncand):
-                                i = cand_idx[c0 + j]
-                                tx = x - points[i, 0]
-                                ty = y - points[i, 1]
-                                tz = z - points[i, 2]
-                                lpx[m] = points[i, 0]
-                                lpy[m] = points[i, 1]
-                                lpz[m] = points[i, 2]
-                                lnx[m] = normals[i, 0]
-                                lny[m] = normals[i, 1]
-                                lnz[m] = normals[i, 2]
-                                m += np.int64(tx * tx + ty * ty + tz * tz < reach2)
+                            m = _compact_indexed(x, y, z, cand_idx[c0:c0 + ncand], points, normals, reach2, lpx,
+                                                 lpy, lpz, lnx, lny, lnz)
                     else:
                         st_q = 2
                         break
