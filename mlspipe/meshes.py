@@ -76,7 +76,9 @@ class SmoothResult(NamedTuple):
     info : dict
         Parameters used and counts: ``sigma``, ``iterations``, ``normals``,
         ``mean_edge``, ``undefined`` (vertices that stayed put because no sample
-        was within reach), ``researched``, ``bias_correction``, ``method``.
+        was within reach), ``researched`` and ``relisted`` (queries searched again, and new
+        local lists made without a search, :class:`mlspipe.mls.IMLSProjection`),
+        ``bias_correction``, ``method``.
     """
 
     vertices: FloatArray
@@ -445,7 +447,7 @@ def _smooth_rimls(v, f, normals, *, sigma, iterations, normal_mode, cutoff, prog
     info = dict(method="rimls", sigma=None if surf.sigma is None else float(surf.sigma), iterations=iterations,
                 normals=mode, mean_edge=mean_edge_length(v, f) if f.size else None, bias_correction=False,
                 without_normal=int(len(v) - samples.size), undefined=int(np.count_nonzero(~last.defined)),
-                researched=0, tangential=int(tangential), kernel=surf.kernel,
+                researched=0, relisted=0, tangential=int(tangential), kernel=surf.kernel,
                 converged=int(last.converged.sum()))
     if info["undefined"]:
         log.info("%d vertices had no sample within reach and stayed where they were", info["undefined"])
@@ -580,6 +582,7 @@ def smooth_arrays(vertices: ArrayLike, faces: ArrayLike, normals: ArrayLike | No
     out[queries] = res.positions
     info["undefined"] = int(np.count_nonzero(~res.defined))
     info["researched"] = int(getattr(res, "researched", 0))
+    info["relisted"] = int(getattr(res, "relisted", 0))
     if tangential is None:
         tangential = TANGENTIAL_ROUNDS if mode == "refined" else 0
     elif int(tangential) != tangential or tangential < 0:
