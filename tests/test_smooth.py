@@ -120,6 +120,37 @@ def test_cell_kernel_shared_lists_and_shells_change_nothing(rng):
                            **kw)
 
 
+def test_cell_kernel_makes_new_lists_only_where_its_lists_cover_them(rng):
+    """A query that leaves its margin gets a new local list inside the kernel only where the
+    caller says (``list_centres``, ``list_radius``) that its candidate list holds every sample
+    that near; with a list of just the samples within reach of the starting points it stops
+    with status 2 instead. (Review found the cell's shells used for that without the check;
+    queries finished with wrong positions then, and this test failed.)"""
+    from mlspipe.kernels.imls import imls_project_cells
+
+    p = rng.uniform(-2.0, 2.0, (3000, 3))
+    n = 0.3 * rng.standard_normal((3000, 3)) + np.array([0.0, 0.0, 1.0])
+    n /= np.linalg.norm(n, axis=1, keepdims=True)
+    q = rng.uniform(-0.6, 0.6, (30, 3))
+    kw = dict(sigma=0.3, cutoff=3.0, margin=0.01, iterations=4, centres=np.zeros((1, 3)))
+    reach = 0.9 + 0.01
+    want = np.array([brute_force_projection(p, n, x, sigma=0.3, cutoff=3.0, iterations=4) for x in q])
+    order, cell_ptr = np.arange(30), np.array([0, 30])
+    near = np.flatnonzero((np.linalg.norm(p[None] - q[:, None], axis=2) < reach).any(axis=0))
+    radius = 2.0
+    ball = np.flatnonzero(np.linalg.norm(p, axis=1) <= radius)
+    for cand, lists in ((near, {}), (ball, dict(list_centres=np.zeros((1, 3)), list_radius=radius))):
+        relisted = np.zeros(30, np.int64)
+        got, done, status = imls_project_cells(q, p, n, order, cell_ptr, np.array([0, cand.size]), cand,
+                                               relisted=relisted, **kw, **lists)
+        ok = status == 0
+        np.testing.assert_allclose(got[ok], want[ok], rtol=0, atol=1e-11)
+        if lists:
+            assert ok.all() and (relisted > 0).sum() > 10  # most queries move farther than the margin
+        else:
+            assert (status == 2).sum() > 10 and not relisted.any()
+
+
 def _brute_force_blocks(points, size, group):
     """Reference grouping: every point's cell and block from floor((p - lo) / size), in Python."""
     lo = points.min(axis=0)

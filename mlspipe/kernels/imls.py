@@ -379,12 +379,13 @@ def _imls_project_cells_kernel(queries, points, normals, order, cell_ptr, groups
     a query at distance delta from the centre then compacts only the shells that can
     hold a sample within reach of it (triangle inequality: d <= reach + delta).
 
-    A query that moves farther than ``margin`` from where its local list was made, with
-    steps left, makes a new local list (counted in ``relisted``): from the cell's shells
-    while they hold every sample within reach of it (it is no farther from the centre
-    than the cell's farthest query was), else from the whole candidate list ``g`` while
-    that does (``list_radius > 0``: list ``g`` holds every sample within
-    ``list_radius`` of ``list_centres[g]``).
+    With ``list_radius > 0`` (list ``g`` holds every sample within ``list_radius`` of
+    ``list_centres[g]``), a query that moves farther than ``margin`` from where its local
+    list was made, with steps left, makes a new local list (counted in ``relisted``): from
+    the cell's shells while they hold every sample within reach of it (it is no farther
+    from the centre than the cell's farthest query was, and list ``g`` reaches that far
+    around the centre), else from the whole list ``g`` while that does. Without it the
+    lists are only known to hold the samples within reach of the starting points.
 
     ``status``: 0 finished, 1 undefined at some step (kept where it was then),
     2 moved beyond what its candidate list covers with steps left (needs a new search).
@@ -451,6 +452,10 @@ def _imls_project_cells_kernel(queries, points, normals, order, cell_ptr, groups
         bx = list_centres[g, 0]
         by = list_centres[g, 1]
         bz = list_centres[g, 2]
+        # the cell's shells hold every sample within sqrt(big2) of its centre only if list g
+        # holds every sample that near (it does around the starting points, by contract)
+        shells_cover = (nshell > 0 and list_radius > 0.0 and big2 > 0.0 and math.sqrt(big2 / slack)
+                        + math.sqrt((ox - bx) ** 2 + (oy - by) ** 2 + (oz - bz) ** 2) <= list_radius)
         for k in range(cell_ptr[c], cell_ptr[c + 1]):
             q = order[k]
             x0 = queries[q, 0]
@@ -473,7 +478,7 @@ def _imls_project_cells_kernel(queries, points, normals, order, cell_ptr, groups
                     # a new one around x, from the cell's shells while they hold every sample
                     # within reach of x, else from the whole candidate list while that does
                     lim2 = (reach + math.sqrt((x - ox) ** 2 + (y - oy) ** 2 + (z - oz) ** 2)) ** 2 * slack
-                    if nshell > 0 and lim2 <= big2:
+                    if shells_cover and lim2 <= big2:
                         nscan = shell_end[min(int(lim2 * inv_shell), nshell - 1) + 1]
                         m = _compact(x, y, z, nscan, cpx, cpy, cpz, cnx, cny, cnz, reach2, lpx, lpy, lpz, lnx, lny,
                                      lnz)
@@ -585,8 +590,8 @@ def imls_project_cells(queries: FloatArray, points: FloatArray, normals: FloatAr
     A query that moves farther than ``margin`` from its start while steps remain
     stops there with status 2 (the caller searches again from there), unless
     ``list_centres`` and ``list_radius`` say that its candidate list still holds every
-    sample within reach of it: it then makes a new local list from that whole list and
-    goes on (counted in ``relisted``).
+    sample within reach of it: it then makes a new local list from the cell's shells or
+    from that whole list and goes on (counted in ``relisted``).
 
     With ``sphere`` each step instead moves x onto the algebraic sphere fitted at x
     to the samples within the cut-off, with the same Gaussian weights (APSS,
