@@ -357,6 +357,63 @@ def _compact_indexed(x, y, z, idx, points, normals, reach2, lpx, lpy, lpz, lnx, 
     return m
 
 
+@numba.njit(inline="always", fastmath=True, cache=True)
+def _weighted_sums(x, y, z, m, lpx, lpy, lpz, lnx, lny, lnz, inv_s2, r2max, sphere):
+    """The step's Gaussian-weighted sums over the local list, with t = x - p_j and
+    g = n_j . t: sum w, w g, w n, w t, and for IMLS w g t, for APSS w |t|^2 (the other
+    three are returned as 0). One branch-free, vectorised loop for each kind of step."""
+    s0 = 0.0
+    sg = 0.0
+    snx = 0.0
+    sny = 0.0
+    snz = 0.0
+    stx = 0.0
+    sty = 0.0
+    stz = 0.0
+    sgx = 0.0
+    sgy = 0.0
+    sgz = 0.0
+    srr = 0.0
+    if sphere:
+        for j in range(m):
+            tx = x - lpx[j]
+            ty = y - lpy[j]
+            tz = z - lpz[j]
+            r2 = tx * tx + ty * ty + tz * tz
+            w = _expneg(r2 * inv_s2)
+            w = w if r2 < r2max else 0.0
+            s0 += w
+            sg += w * (lnx[j] * tx + lny[j] * ty + lnz[j] * tz)
+            snx += w * lnx[j]
+            sny += w * lny[j]
+            snz += w * lnz[j]
+            stx += w * tx
+            sty += w * ty
+            stz += w * tz
+            srr += w * r2
+    else:
+        for j in range(m):
+            tx = x - lpx[j]
+            ty = y - lpy[j]
+            tz = z - lpz[j]
+            r2 = tx * tx + ty * ty + tz * tz
+            w = _expneg(r2 * inv_s2)
+            w = w if r2 < r2max else 0.0
+            wg = w * (lnx[j] * tx + lny[j] * ty + lnz[j] * tz)
+            s0 += w
+            sg += wg
+            snx += w * lnx[j]
+            sny += w * lny[j]
+            snz += w * lnz[j]
+            stx += w * tx
+            sty += w * ty
+            stz += w * tz
+            sgx += wg * tx
+            sgy += wg * ty
+            sgz += wg * tz
+    return s0, sg, snx, sny, snz, stx, sty, stz, sgx, sgy, sgz, srr
+
+
 @numba.njit(inline="always", cache=True)
 def _empty6(n):
     """Six float64 arrays of length n: positions and normals, one array per coordinate."""
@@ -496,39 +553,8 @@ def _imls_project_cells_kernel(queries, points, normals, order, cell_ptr, groups
                     y0 = y
                     z0 = z
                     nrel += 1
-                s0 = 0.0
-                sg = 0.0
-                snx = 0.0
-                sny = 0.0
-                snz = 0.0
-                stx = 0.0
-                sty = 0.0
-                stz = 0.0
-                sgx = 0.0
-                sgy = 0.0
-                sgz = 0.0
-                srr = 0.0
-                for j in range(m):
-                    tx = x - lpx[j]
-                    ty = y - lpy[j]
-                    tz = z - lpz[j]
-                    r2 = tx * tx + ty * ty + tz * tz
-                    w = _expneg(r2 * inv_s2)
-                    w = w if r2 < r2max else 0.0
-                    g = lnx[j] * tx + lny[j] * ty + lnz[j] * tz
-                    wg = w * g
-                    s0 += w
-                    sg += wg
-                    snx += w * lnx[j]
-                    sny += w * lny[j]
-                    snz += w * lnz[j]
-                    stx += w * tx
-                    sty += w * ty
-                    stz += w * tz
-                    sgx += wg * tx
-                    sgy += wg * ty
-                    sgz += wg * tz
-                    srr += w * r2
+                s0, sg, snx, sny, snz, stx, sty, stz, sgx, sgy, sgz, srr = _weighted_sums(
+                    x, y, z, m, lpx, lpy, lpz, lnx, lny, lnz, inv_s2, r2max, sphere)
                 if not s0 > 0.0:
                     st_q = 1
                     break
