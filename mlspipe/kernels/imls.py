@@ -319,6 +319,18 @@ def _sphere_step(s0, sg, snx, sny, snz, stx, sty, stz, srr, spherical, inv_s2):
     return True, t * ux, t * uy, t * uz
 
 
+@numba.njit(inline="always", cache=True)
+def _scan_limit2(x, y, z, ox, oy, oz, reach, slack):
+    """(reach + |x - o|)^2, a little enlarged: no sample within reach of x is farther from o."""
+    return (reach + math.sqrt((x - ox) ** 2 + (y - oy) ** 2 + (z - oz) ** 2)) ** 2 * slack
+
+
+@numba.njit(inline="always", cache=True)
+def _shell_of(d2, inv_shell, nshell):
+    """The shell (of ``nshell`` equal widths in squared distance) that holds squared distance d2."""
+    return min(int(d2 * inv_shell), nshell - 1)
+
+
 @numba.njit(inline="always", fastmath=True, cache=True)
 def _compact(x, y, z, nscan, cpx, cpy, cpz, cnx, cny, cnz, reach2, lpx, lpy, lpz, lnx, lny, lnz):
     """Copy the first ``nscan`` candidates that lie within sqrt(reach2) of (x, y, z) to the
@@ -358,6 +370,18 @@ def _compact_indexed(x, y, z, idx, points, normals, reach2, lpx, lpy, lpz, lnx, 
 
 
 @numba.njit(inline="always", fastmath=True, cache=True)
+def _weighted_pair(x, y, z, px, py, pz, nx, ny, nz, inv_s2, r2max):
+    """One sample's terms: t = x - p, |t|^2, its truncated Gaussian weight w and w n.t."""
+    tx = x - px
+    ty = y - py
+    tz = z - pz
+    r2 = tx * tx + ty * ty + tz * tz
+    w = _expneg(r2 * inv_s2)
+    w = w if r2 < r2max else 0.0
+    return tx, ty, tz, r2, w, w * (nx * tx + ny * ty + nz * tz)
+
+
+@numba.njit(inline="always", fastmath=True, cache=True)
 def _weighted_sums(x, y, z, m, lpx, lpy, lpz, lnx, lny, lnz, inv_s2, r2max, sphere):
     """The step's Gaussian-weighted sums over the local list, with t = x - p_j and
     g = n_j . t: sum w, w g, w n, w t, and for IMLS w g t, for APSS w |t|^2 (the other
@@ -377,14 +401,10 @@ def _weighted_sums(x, y, z, m, lpx, lpy, lpz, lnx, lny, lnz, inv_s2, r2max, sphe
     srr = 0.0
     if sphere:
         for j in range(m):
-            tx = x - lpx[j]
-            ty = y - lpy[j]
-            tz = z - lpz[j]
-            r2 = tx * tx + ty * ty + tz * tz
-            w = _expneg(r2 * inv_s2)
-            w = w if r2 < r2max else 0.0
+            tx, ty, tz, r2, w, wg = _weighted_pair(x, y, z, lpx[j], lpy[j], lpz[j], lnx[j], lny[j], lnz[j],
+                                                    inv_s2, r2max)
             s0 += w
-            sg += w * (lnx[j] * tx + lny[j] * ty + lnz[j] * tz)
+            sg += wg
             snx += w * lnx[j]
             sny += w * lny[j]
             snz += w * lnz[j]
@@ -394,13 +414,8 @@ def _weighted_sums(x, y, z, m, lpx, lpy, lpz, lnx, lny, lnz, inv_s2, r2max, sphe
             srr += w * r2
     else:
         for j in range(m):
-            tx = x - lpx[j]
-            ty = y - lpy[j]
-            tz = z - lpz[j]
-            r2 = tx * tx + ty * ty + tz * tz
-            w = _expneg(r2 * inv_s2)
-            w = w if r2 < r2max else 0.0
-            wg = w * (lnx[j] * tx + lny[j] * ty + lnz[j] * tz)
+            tx, ty, tz, r2, w, wg = _weighted_pair(x, y, z, lpx[j], lpy[j], lpz[j], lnx[j], lny[j], lnz[j],
+                                                    inv_s2, r2max)
             s0 += w
             sg += wg
             snx += w * lnx[j]
@@ -481,7 +496,7 @@ def _imls_project_cells_kernel(queries, points, normals, order, cell_ptr, groups
             for j in range(ncand):
                 i = cand_idx[c0 + j]
                 d2 = (points[i, 0] - ox) ** 2 + (points[i, 1] - oy) ** 2 + (points[i, 2] - oz) ** 2
-                s = nshell if d2 > big2 else min(int(d2 * inv_shell), nshell - 1)
+                s = nshell if d2 > big2 else _shell_of(d2, inv_shell, nshell)
                 shell[j] = s
                 shell_end[s + 1] += 1
         else:
@@ -512,7 +527,7 @@ def _imls_project_cells_kernel(queries, points, normals, order, cell_ptr, groups
         bz = list_centres[g, 2]
         # the cell's shells hold every sample within sqrt(big2) of its centre only if list g
         # holds every sample that near (it does around the starting points, by contract)
-        shells_cover = (nshell > 0 and list_radius > 0.0 and big2 > 0.0 and math.sqrt(big2 / slack)
+        shells_cover = (nshell > 0 and list_radius > 0.0 and math.sqrt(big2 / slack)
                         + math.sqrt((ox - bx) ** 2 + (oy - by) ** 2 + (oz - bz) ** 2) <= list_radius)
         for k in range(cell_ptr[c], cell_ptr[c + 1]):
             q = order[k]
@@ -521,8 +536,7 @@ def _imls_project_cells_kernel(queries, points, normals, order, cell_ptr, groups
             z0 = queries[q, 2]
             nscan = nc
             if nshell > 0:
-                lim2 = (reach + math.sqrt((x0 - ox) ** 2 + (y0 - oy) ** 2 + (z0 - oz) ** 2)) ** 2 * slack
-                nscan = shell_end[min(int(lim2 * inv_shell), nshell - 1) + 1]
+                nscan = shell_end[_shell_of(_scan_limit2(x0, y0, z0, ox, oy, oz, reach, slack), inv_shell, nshell) + 1]
             m = _compact(x0, y0, z0, nscan, cpx, cpy, cpz, cnx, cny, cnz, reach2, lpx, lpy, lpz, lnx, lny, lnz)
             x = x0
             y = y0
@@ -535,9 +549,9 @@ def _imls_project_cells_kernel(queries, points, normals, order, cell_ptr, groups
                 if (x - x0) ** 2 + (y - y0) ** 2 + (z - z0) ** 2 > margin2:
                     # a new one around x, from the cell's shells while they hold every sample
                     # within reach of x, else from the whole candidate list while that does
-                    lim2 = (reach + math.sqrt((x - ox) ** 2 + (y - oy) ** 2 + (z - oz) ** 2)) ** 2 * slack
+                    lim2 = _scan_limit2(x, y, z, ox, oy, oz, reach, slack)
                     if shells_cover and lim2 <= big2:
-                        nscan = shell_end[min(int(lim2 * inv_shell), nshell - 1) + 1]
+                        nscan = shell_end[_shell_of(lim2, inv_shell, nshell) + 1]
                         m = _compact(x, y, z, nscan, cpx, cpy, cpz, cnx, cny, cnz, reach2, lpx, lpy, lpz, lnx, lny,
                                      lnz)
                     elif math.sqrt((x - bx) ** 2 + (y - by) ** 2 + (z - bz) ** 2) + reach <= list_radius:
