@@ -4,7 +4,8 @@ Run: ``.venv/bin/python benchmarks/bench_smooth.py [--levels 3] [--repeat 3] [--
 
 Table 1 (issue 3, item 9): the pymeshlab bunny (28k vertices) and its midpoint
 subdivisions (112k, 449k), with unit area-weighted normals; our IMLS projection at
-σ = 2 mean edge lengths (1 and 5 iterations: per vertex and per iteration) beside
+σ = 2 mean edge lengths (1 and 5 iterations: per vertex and per iteration; each timed
+call builds its surface, so the samples' Open3D index is always in the time) beside
 PyMeshLab's RIMLS, APSS (FilterScale 2, MeshLab's defaults) and Taubin (10 steps),
 timed in the same run, best of ``--repeat``; peak extra resident memory, measured
 afterwards in a second pass over the same calls (``_common.Runs``: the accounting
@@ -41,10 +42,15 @@ def speed(levels: int, repeat: int, million: bool) -> None:
     for v, f, n in meshes:
         e = mean_edge_length(v, f)
         sigma = 2.0 * e
-        surf = IMLSSurface(v, n, sigma=sigma)
-        surf.project(v[:2000], iterations=1)  # compile
-        t1, m1, _ = runs.measure(lambda surf=surf, v=v: surf.project(v, iterations=1), repeat=repeat)
-        t5, m5, res = runs.measure(lambda surf=surf, v=v: surf.project(v, iterations=5), repeat=repeat)
+        IMLSSurface(v, n, sigma=sigma).project(v[:2000], iterations=1)  # compile
+
+        # each call builds its surface, as mlspipe.meshes.project_imls does: a surface keeps
+        # its samples' index between calls, and a reused one would leave the index out
+        def ours(iterations, v=v, n=n, sigma=sigma):
+            return IMLSSurface(v, n, sigma=sigma).project(v, iterations=iterations)
+
+        t1, m1, _ = runs.measure(lambda ours=ours: ours(1), repeat=repeat)
+        t5, m5, res = runs.measure(lambda ours=ours: ours(5), repeat=repeat)
         per_it = t5 / 5 / len(v) * 1e6
         marginal = (t5 - t1) / 4 / len(v) * 1e6
         r = 1 if len(v) > 120_000 else repeat
@@ -66,9 +72,9 @@ def speed(levels: int, repeat: int, million: bool) -> None:
 
         sphere = make_primitive("sphere", resolution=710)
         v, f, n = sphere.vertices, sphere.faces, sphere.normals
-        surf = IMLSSurface(v, n, sigma=2 * mean_edge_length(v, f))
-        surf.project(v[:2000], iterations=1)
-        dt, mem, _ = runs.measure(lambda surf=surf, v=v: surf.project(v, iterations=5), repeat=1, warmup=0)
+        sigma = 2 * mean_edge_length(v, f)
+        dt, mem, _ = runs.measure(lambda v=v, n=n, sigma=sigma: IMLSSurface(v, n, sigma=sigma).project(v, iterations=5),
+                                  repeat=1, warmup=0)
         big = [[len(v), f"{dt:.2f}", f"{dt / 5 / len(v) * 1e6:.3f}", mem]]
     probes.append(core_probe())
     runs.measure_memory()

@@ -107,27 +107,41 @@ class _CellProjected:
     _sphere = False
     _spherical = 1.0
 
+    #: radius indices kept per surface (:meth:`_index`): evaluation's and projection's
+    _MAX_INDICES = 2
+
     def __init__(self, points: ArrayLike, normals: ArrayLike, *, sigma: float, cutoff: float = 3.0):
-        self.points = as_points(points, "points")
+        # the surface's own copy: its indices are built from it once and reused, so a caller
+        # that later changes its array in place must not change (or desynchronise) the surface
+        self.points = as_points(points, "points").copy()
         self.normals = unit_normals(normals, "normals", shape=self.points.shape)
         self.sigma = positive(sigma, "sigma")
         self.cutoff = positive(cutoff, "cutoff")
         self.dim = self.points.shape[1]
-        self._search = None
+        self._indices = {}
 
     @property
     def support(self) -> float:
         """Radius of the kernel's support, ``cutoff * sigma``."""
         return self.cutoff * self.sigma
 
-    @property
-    def search(self):
-        """The :class:`~mlspipe.neighbors.RadiusSearch` over the samples (built on first use)."""
-        if self._search is None:
+    def _index(self, radius: float):
+        """The :class:`~mlspipe.neighbors.RadiusSearch` over the samples with this radius,
+        built on first use and kept (at most ``_MAX_INDICES``, the oldest dropped first)."""
+        search = self._indices.get(radius)
+        if search is None:
             from .neighbors import RadiusSearch
 
-            self._search = RadiusSearch(self.points, radius=self.support * _RADIUS_SLACK)
-        return self._search
+            if len(self._indices) >= self._MAX_INDICES:
+                del self._indices[next(iter(self._indices))]
+            search = self._indices[radius] = RadiusSearch(self.points, radius=radius)
+        return search
+
+    @property
+    def search(self):
+        """The :class:`~mlspipe.neighbors.RadiusSearch` over the samples within the support
+        (built on first use)."""
+        return self._index(self.support * _RADIUS_SLACK)
 
     def project(self, queries: ArrayLike, *, iterations: int = 1, margin: float | None = None,
                 cell: float | None = None, target_pairs: int = 1 << 23, progress: bool = False) -> IMLSProjection:
@@ -150,7 +164,9 @@ class _CellProjected:
         one from its block's candidates while they still hold every sample within
         reach, and is searched again from its new place otherwise. Blocks are
         processed in chunks of about ``target_pairs`` candidate pairs, so memory
-        stays bounded.
+        stays bounded. The samples' index for that radius is built in the first call
+        and kept by the surface, so later calls with the same ``margin`` and ``cell``
+        skip it (about 30 ms per 100k samples).
 
         Parameters
         ----------
@@ -174,8 +190,6 @@ class _CellProjected:
         -------
         IMLSProjection
         """
-        from .neighbors import RadiusSearch
-
         q = as_points(queries, "queries", dims=(self.dim,), min_rows=0)
         iterations = int(iterations)
         if iterations < 0:
@@ -192,7 +206,7 @@ class _CellProjected:
         # a block of group^d cells is searched once, around its centre; each cell then keeps
         # the block's candidates that can be within reach of its own queries (the kernel)
         covered = self.support + margin + 0.5 * group * cell * np.sqrt(self.dim)
-        search = RadiusSearch(self.points, radius=covered * _RADIUS_SLACK)
+        search = self._index(covered * _RADIUS_SLACK)  # built in the first call, then reused
         say = log.info if progress else log.debug
         todo = np.arange(m)
         relisted = np.zeros(m, np.int64)
@@ -246,7 +260,8 @@ class IMLSSurface(_CellProjected):
     Parameters
     ----------
     points : (n, d) array_like
-        Sample positions, ``d`` = 2 or 3.
+        Sample positions, ``d`` = 2 or 3; copied (the surface keeps its own samples and
+        the neighbour indices built over them, so treat ``.points`` as read-only).
     normals : (n, d) array_like
         Sample normals; renormalised to unit length (zero-length rows are an error).
     sigma : float
@@ -326,7 +341,8 @@ class APSSSurface(_CellProjected):
     Parameters
     ----------
     points : (n, d) array_like
-        Sample positions, ``d`` = 2 or 3.
+        Sample positions, ``d`` = 2 or 3; copied (the surface keeps its own samples and
+        the neighbour indices built over them, so treat ``.points`` as read-only).
     normals : (n, d) array_like
         Sample normals; renormalised to unit length (zero-length rows are an error).
     sigma : float

@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from mlspipe.kernels.imls import imls_csr, imls_grid
-from mlspipe.mls import IMLSSurface
+from mlspipe.mls import APSSSurface, IMLSSurface
 from mlspipe.neighbors import RadiusSearch
 
 
@@ -175,6 +175,48 @@ def test_surface_validates_its_arguments():
         IMLSSurface(pts, nrm, sigma=1)(np.zeros((2, 3)))
     with pytest.raises(ValueError, match="strictly increasing"):
         IMLSSurface(pts, nrm, sigma=1).grid([0, 0, 1], [0, 1])
+
+
+@pytest.mark.parametrize("cls", [IMLSSurface, APSSSurface])
+def test_surface_keeps_its_own_samples(rng, cls):
+    """A surface keeps its indices between calls, so it must not follow a caller's array
+    that changes in place afterwards (it did: its cached index then no longer matched its
+    samples, and f matched neither the old samples nor the new ones, off by 0.4)."""
+    t = np.linspace(0, 2 * np.pi, 400, endpoint=False)
+    pts = np.c_[np.cos(t), np.sin(t)]
+    nrm = pts.copy()
+    x = rng.uniform(-1.3, 1.3, size=(200, 2))
+    surf = cls(pts, nrm, sigma=0.1)
+    before = surf.project(x, iterations=3).positions
+    value = surf(x).value if cls is IMLSSurface else None
+    pts += 0.3
+    nrm[:] = -nrm
+    assert np.array_equal(surf.project(x, iterations=3).positions, before)
+    if value is not None:
+        assert np.array_equal(surf(x).value, value)
+        # and it is still the surface of the original samples (brute force, as above)
+        ref, _, _ = brute_force_imls(x, pts - 0.3, -nrm, 0.1, 3.0)
+        assert np.allclose(value, ref, rtol=1e-12, atol=1e-14)
+
+
+def test_projection_reuses_its_index(rng):
+    """The samples' index of a projection is built once per radius and reused by later calls
+    (same results); an index for another radius is built beside it, at most two are kept."""
+    pts, nrm = noisy_samples(rng, 3000, 3)
+    x = rng.uniform(-1, 1, size=(500, 3))
+    surf = IMLSSurface(pts, nrm, sigma=0.1)
+    first = surf.project(x, iterations=4)
+    assert len(surf._indices) == 1
+    index = next(iter(surf._indices.values()))
+    again = surf.project(x, iterations=4)
+    assert next(iter(surf._indices.values())) is index
+    assert np.array_equal(first.positions, again.positions)
+    surf(x[:10])  # evaluation: its own radius, the support
+    assert len(surf._indices) == 2
+    other = surf.project(x, iterations=4, margin=0.05)  # a third radius: the oldest is dropped
+    assert len(surf._indices) == 2 and index not in surf._indices.values()
+    fresh = IMLSSurface(pts, nrm, sigma=0.1).project(x, iterations=4, margin=0.05)
+    assert np.array_equal(other.positions, fresh.positions)
 
 
 @pytest.mark.parametrize("d", [2, 3])
