@@ -276,6 +276,28 @@ def test_segment_handles_reproduce_exact_maps(rng):
         np.testing.assert_allclose(f, v @ M.T + 5.0, atol=1e-8)
 
 
+def test_segment_handles_reproduce_exact_maps_next_to_the_segments(rng):
+    """Points from 1e-12 to 10 px off a segment's interior (either side): the exact maps come
+    out within 1e-9 px from 1e-6 px out and within 1e-6 px nearer. In image coordinates
+    the segment's huge weights had swamped the moments across it (affine up to 9 px wrong
+    at 1e-6 px, similarity and rigid 5e-6 px)."""
+    S = np.array([[[10.0, 10.0], [90.0, 30.0]], [[20.0, 80.0], [70.0, 60.0]], [[100.0, 90.0], [110.0, 20.0]]])
+    j = rng.integers(0, 3, 400)
+    a, e = S[j, 0], S[j, 1] - S[j, 0]
+    normal = np.c_[-e[:, 1], e[:, 0]] / np.linalg.norm(e, axis=1)[:, None]
+    dist = 10.0 ** rng.uniform(-12, 1, 400)
+    v = a + rng.uniform(0.02, 0.98, 400)[:, None] * e + (rng.choice([-1.0, 1.0], 400) * dist)[:, None] * normal
+    th = 0.4
+    R = np.array([[np.cos(th), -np.sin(th)], [np.sin(th), np.cos(th)]])
+    for method, M in (("affine", np.array([[1.1, 0.3], [0.1, 0.7]])), ("similarity", 1.5 * R), ("rigid", R)):
+        T = S @ M.T + 5.0
+        f = mls_transform(v, None, None, segments=S, target_segments=T, method=method)
+        err = np.linalg.norm(f - (v @ M.T + 5.0), axis=1)
+        assert np.all(np.isfinite(f))
+        assert err[dist >= 1e-6].max() <= 1e-9, method
+        assert err[dist < 1e-6].max() <= 1e-6, method
+
+
 def test_mixed_points_and_segments_precompute_equals_fused(rng):
     p = rng.uniform(0, 100, (4, 2))
     q = p + rng.normal(0, 5, p.shape)

@@ -40,7 +40,8 @@ The direct sums use centred targets :math:`\hat q_k`, which are as small there; 
 coefficients multiply :math:`q_k` itself, so :math:`\sum_k u_k = 0` is made to hold in
 floating point too (the control point of largest weight takes minus the sum of the
 others). Both stay within 1e-6 px of the exact map from 1e-10 to 1 px from a handle
-(tested with alpha 1 and 2).
+(tested with alpha 1 and 2). Next to a segment handle (within 1% of its length) the
+coefficients are computed in the segment's own frame (:func:`_scalar_column`).
 
 Limits (never NaN): a point within ``SNAP`` of a point handle maps to its target; a
 point on a segment handle maps to the matching point of the target segment; in rigid,
@@ -72,6 +73,10 @@ _SNAP2 = SNAP * SNAP
 _SEG_SNAP = 1e-14
 #: Below this angle (radians) the segment integrals use their series (no cancellation).
 _SERIES_PHI = 0.5
+#: Points nearer to a segment handle than this times its length are redone in the
+#: segment's frame (_scalar_column): in image coordinates the affine map's error there grows
+#: like 1e-16 L (L / dist)^2, so this keeps it below about 1e-12 L.
+_FRAME_NEAR = 1e-2
 
 
 # --- line segments --------------------------------------------------------------------------
@@ -317,20 +322,26 @@ def _node(vx, vy, P, n_pts, alpha, omega, u):
 
 
 @numba.njit(cache=True, error_model="numpy", inline="always")
-def _affine_factor(dx, dy, m00, m01, m11):
+def _affine_factor(dx, dy, m00, m01, m11, frame):
     """``(ok, ex, ey)``: the row vector d times M^-1, M = [[m00, m01], [m01, m11]] the affine
     moments; ok is False where M is numerically singular (that point then takes the
-    similarity map), and (ex, ey) are then finite but meaningless."""
+    similarity map), and (ex, ey) are then finite but meaningless.
+
+    In image coordinates every entry carries rounding of order 1e-16 (m00 + m11), so M
+    counts as singular below det = 1e-13 (m00 + m11)^2. In a segment's frame
+    (``frame``, :func:`_segment_frame`) each entry is accurate relative to itself even
+    when m00 dwarfs m11 next to the segment (det / (m00 + m11)^2 reaches 1e-30 at 1e-8 px),
+    so only det below 1e-13 m00 m11 (data on one line) is singular there."""
     mu = m00 + m11
     det = m00 * m11 - m01 * m01
-    ok = det > 1e-13 * mu * mu and mu > 0.0
+    ok = det > 1e-13 * (m00 * m11 if frame else mu * mu) and mu > 0.0
     if not ok:
         det = 1.0
     return ok, (dx * m11 - dy * m01) / det, (-dx * m01 + dy * m00) / det
 
 
 @numba.njit(cache=True, error_model="numpy")
-def _coefficients(P, psx, psy, dx, dy, u, method, a_out, c_out):
+def _coefficients(P, psx, psy, dx, dy, u, method, a_out, c_out, frame):
     """Per-control-point coefficients at one point (not on a handle).
 
     affine: a_out[k] = d M^-1 u_k (real), returns True. similarity: c_out[k] =
@@ -350,7 +361,7 @@ def _coefficients(P, psx, psy, dx, dy, u, method, a_out, c_out):
         m11 += u[k, 1] * hy
     mu = m00 + m11
     if method == 0:
-        ok, ex, ey = _affine_factor(dx, dy, m00, m01, m11)
+        ok, ex, ey = _affine_factor(dx, dy, m00, m01, m11, frame)
         if ok:
             for k in range(K):
                 a_out[k] = ex * u[k, 0] + ey * u[k, 1]
@@ -380,9 +391,73 @@ _FAST = {"reassoc", "contract", "nsz", "arcp"}
 _TINY = 1e-300
 
 
+@numba.njit(cache=True, error_model="numpy", inline="always")
+def _segment_dist2(vx, vy, ax, ay, ex, ey):
+    """Squared distance from v to the segment from a to a + e."""
+    t = min(max(((vx - ax) * ex + (vy - ay) * ey) / (ex * ex + ey * ey), 0.0), 1.0)
+    gx = ax + t * ex - vx
+    gy = ay + t * ey - vy
+    return gx * gx + gy * gy
+
+
+@numba.njit(cache=True, error_model="numpy")
+def _segment_frame(vx, vy, P, n_pts, Pf):
+    """Write to Pf the control points in the frame of the segment handle nearest to v
+    (origin at its start a, x axis along b - a, its end set to exactly (|b - a|, 0));
+    return v in that frame. Every coefficient is invariant under this rigid motion."""
+    K = P.shape[0]
+    best = np.inf
+    kb = n_pts
+    for ka in range(n_pts, K, 2):
+        ax = P[ka, 0]
+        ay = P[ka, 1]
+        g2 = _segment_dist2(vx, vy, ax, ay, P[ka + 1, 0] - ax, P[ka + 1, 1] - ay)
+        if g2 < best:
+            best = g2
+            kb = ka
+    ax = P[kb, 0]
+    ay = P[kb, 1]
+    ex = P[kb + 1, 0] - ax
+    ey = P[kb + 1, 1] - ay
+    length = math.sqrt(ex * ex + ey * ey)
+    cx = ex / length
+    cy = ey / length
+    for k in range(K):
+        X = P[k, 0] - ax
+        Y = P[k, 1] - ay
+        Pf[k, 0] = X * cx + Y * cy
+        Pf[k, 1] = Y * cx - X * cy
+    Pf[kb, 0] = 0.0
+    Pf[kb, 1] = 0.0
+    Pf[kb + 1, 0] = length
+    Pf[kb + 1, 1] = 0.0
+    X = vx - ax
+    Y = vy - ay
+    return X * cx + Y * cy, Y * cx - X * cy
+
+
 @numba.njit(cache=True, error_model="numpy")
 def _scalar_column(vx, vy, P, n_pts, alpha, method, omega, u, a, cc, CR, CI, OM, DN, j, jo):
-    """The coefficients of one point by the scalar path, written to column j (jo for OM)."""
+    """The coefficients of one point by the scalar path, written to column j (jo for OM).
+
+    With segment handles it works in the frame of the nearest segment
+    (:func:`_segment_frame`). Next to a segment its weights, of order 1/dist^3, dwarf the
+    others, and in image coordinates their rounding (1e-16 of them) swamps the components
+    across the segment that decide the map: an exact affine map came out up to 9 px wrong
+    at 1e-6 px from a segment, similarity and rigid 5e-6 px. In its own frame the
+    segment's terms along it stay on one axis (now within 1e-13 px from 1e-6 px out, and
+    1e-6 px nearer, where the moments along the segment lose their digits: the points
+    there are pinned to the target segment by their weight)."""
+    if P.shape[0] > n_pts:
+        Pf = np.empty_like(P)
+        fx, fy = _segment_frame(vx, vy, P, n_pts, Pf)
+        return _scalar_column_at(fx, fy, Pf, n_pts, alpha, method, omega, u, a, cc, CR, CI, OM, DN, j, jo, True)
+    return _scalar_column_at(vx, vy, P, n_pts, alpha, method, omega, u, a, cc, CR, CI, OM, DN, j, jo, False)
+
+
+@numba.njit(cache=True, error_model="numpy")
+def _scalar_column_at(vx, vy, P, n_pts, alpha, method, omega, u, a, cc, CR, CI, OM, DN, j, jo, frame):
+    """:func:`_scalar_column` in the coordinates given (``frame``: a segment's)."""
     K = P.shape[0]
     snapped, psx, psy, dx, dy = _node(vx, vy, P, n_pts, alpha, omega, u)
     if method == 2:
@@ -395,7 +470,7 @@ def _scalar_column(vx, vy, P, n_pts, alpha, method, omega, u, a, cc, CR, CI, OM,
             CI[k, j] = 0.0
         return False
     DN[j] = math.sqrt(dx * dx + dy * dy)
-    if _coefficients(P, psx, psy, dx, dy, u, method, a, cc):
+    if _coefficients(P, psx, psy, dx, dy, u, method, a, cc, frame):
         for k in range(K):
             CR[k, j] = a[k] + omega[k]
             CI[k, j] = 0.0
@@ -453,11 +528,17 @@ def _block_coefficients(V, i0, nb, P, n_pts, alpha, method, CR, CI, OM, DN, j0, 
     # segment integrals: U0[ka] = d00, U1[ka] = d01, U0[ka+1] = d11
     for j in range(nseg):
         ka = n_pts + 2 * j
+        ax = P[ka, 0]
+        ay = P[ka, 1]
+        ex = P[ka + 1, 0] - ax
+        ey = P[ka + 1, 1] - ay
+        near2 = _FRAME_NEAR * _FRAME_NEAR * (ex * ex + ey * ey)
         for b in range(nb):
-            d00, d01, d11, on, t = _segment_deltas(vx[b], vy[b], P[ka, 0], P[ka, 1],
-                                                   P[ka + 1, 0], P[ka + 1, 1])
+            d00, d01, d11, on, t = _segment_deltas(vx[b], vy[b], ax, ay, P[ka + 1, 0], P[ka + 1, 1])
             if on:
                 fix[b] = True
+            if _segment_dist2(vx[b], vy[b], ax, ay, ex, ey) < near2:
+                fix[b] = True  # next to the segment: redone in its frame (_scalar_column)
             U0[ka, b] = d00
             U1[ka, b] = d01
             U0[ka + 1, b] = d11
@@ -568,7 +649,7 @@ def _block_coefficients(V, i0, nb, P, n_pts, alpha, method, CR, CI, OM, DN, j0, 
         dy = vy[b] - sy[b]
         mu = m00[b] + m11[b]
         if method == 0:
-            ok, ex, ey = _affine_factor(dx, dy, m00[b], m01[b], m11[b])
+            ok, ex, ey = _affine_factor(dx, dy, m00[b], m01[b], m11[b], False)
             if not ok:
                 fix[b] = True
             m00[b] = ex
@@ -762,7 +843,7 @@ def _block_direct(V, i0, nb, P, Q, method, alpha, Wk, R, out, flag):
         dy = vy[b] - spy[b]
         mu = m00[b] + m11[b]
         if method == 0:
-            ok, ex, ey = _affine_factor(dx, dy, m00[b], m01[b], m11[b])
+            ok, ex, ey = _affine_factor(dx, dy, m00[b], m01[b], m11[b], False)
             if not ok:
                 flag[i0 + b] = True
             fx = ex * s0[b] + ey * s2[b] + sqx[b]
