@@ -176,11 +176,13 @@ class _CellProjected:
             Projection steps (>= 0).
         margin : float, optional
             Distance a query may move before its local list is made again
-            (default ``sigma / 4``).
+            (default ``sigma / 8``: a smaller list for every step, made again for the
+            few queries that move farther; 0.95-0.97 of the time of ``sigma / 4`` on
+            the bunny benchmark since new lists are made inside the kernel).
         cell : float, optional
             Side of the query cells (default ``2 * sigma``; larger cells search
-            less but test more candidates per query). The defaults were the fastest
-            of cell 1.5/2/3 sigma x margin 0.25/0.5 sigma on the bunny benchmark.
+            less but test more candidates per query). The fastest of cell
+            1.5/2/3 sigma x margin 0.25/0.5 sigma on the bunny benchmark.
         target_pairs : int
             Candidate pairs per chunk (memory bound, 16 bytes each).
         progress : bool
@@ -194,7 +196,7 @@ class _CellProjected:
         iterations = int(iterations)
         if iterations < 0:
             raise ValueError(f"iterations must be >= 0, got {iterations}")
-        margin = 0.25 * self.sigma if margin is None else positive(margin, "margin")
+        margin = 0.125 * self.sigma if margin is None else positive(margin, "margin")
         cell = 2.0 * self.sigma if cell is None else positive(cell, "cell")
         out = q.copy()
         m = q.shape[0]
