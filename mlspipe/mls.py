@@ -180,9 +180,10 @@ class _CellProjected:
             few queries that move farther; 0.95-0.97 of the time of ``sigma / 4`` on
             the bunny benchmark since new lists are made inside the kernel).
         cell : float, optional
-            Side of the query cells (default ``2 * sigma``; larger cells search
-            less but test more candidates per query). The fastest of cell
-            1.5/2/3 sigma x margin 0.25/0.5 sigma on the bunny benchmark.
+            Side of the query cells (default ``2.5 * sigma``; larger cells search
+            less but test more candidates per query). With the margin of ``sigma / 8``
+            2.5 sigma took 0.95-0.96 of the time of 2 sigma at 28k-449k vertices on the
+            bunny benchmark, 3 sigma about the same as 2.5.
         target_pairs : int
             Candidate pairs per chunk (memory bound, 16 bytes each).
         progress : bool
@@ -197,7 +198,7 @@ class _CellProjected:
         if iterations < 0:
             raise ValueError(f"iterations must be >= 0, got {iterations}")
         margin = 0.125 * self.sigma if margin is None else positive(margin, "margin")
-        cell = 2.0 * self.sigma if cell is None else positive(cell, "cell")
+        cell = 2.5 * self.sigma if cell is None else positive(cell, "cell")
         out = q.copy()
         m = q.shape[0]
         undefined = np.zeros(m, dtype=bool)
