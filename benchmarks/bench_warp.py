@@ -154,6 +154,7 @@ def main() -> None:
 
         add("  of which the map alone (no remap)", n, timed(exact_map_only, repeat))
         for method in ("affine", "similarity", "rigid"):
+            ImageWarper((16, 16), p, method=method, grid=2)  # compile the precomputation (not timed)
             for step in ((1, 5) if n == 1024 else (1, 2, 5, 10)):
                 t0 = time.perf_counter()
                 warper = ImageWarper(shape, p, method=method, grid=step)
