@@ -225,7 +225,14 @@ class _CellProjected:
             sub_done = done if first else np.zeros(todo.size, np.int64)
             sub_status = np.zeros(todo.size, np.int8)
             sub_relisted = relisted if first else np.zeros(todo.size, np.int64)
-            for rows, nb in search.query_chunks(cells.group_centres, target_pairs=target_pairs, first_chunk=512):
+            # each sample lies in the lists of about 7 blocks on a surface (14 in a volume), so
+            # about 10 n / nblocks candidates per block: the first chunk takes a quarter of
+            # target_pairs by that estimate (all blocks at once on the bunny up to 449k vertices);
+            # later chunks follow the candidates counted
+            per_block = 10.0 * self.points.shape[0] / ngroup
+            first_chunk = int(np.clip(0.25 * target_pairs / per_block, 512, 1 << 16))
+            for rows, nb in search.query_chunks(cells.group_centres, target_pairs=target_pairs,
+                                                first_chunk=first_chunk):
                 g_lo, g_hi = cells.group_ptr[rows.start], cells.group_ptr[rows.stop]
                 c_ptr = cells.cell_ptr[g_lo:g_hi + 1]
                 per_group = np.diff(cells.group_ptr[rows.start:rows.stop + 1])  # cells of each block
