@@ -330,11 +330,17 @@ def _affine_factor(dx, dy, m00, m01, m11, frame):
     In image coordinates every entry carries rounding of order 1e-16 (m00 + m11), so M
     counts as singular below det = 1e-13 (m00 + m11)^2. In a segment's frame
     (``frame``, :func:`_segment_frame`) each entry is accurate relative to itself even
-    when m00 dwarfs m11 next to the segment (det / (m00 + m11)^2 reaches 1e-30 at 1e-8 px),
-    so only det below 1e-13 m00 m11 (data on one line) is singular there."""
+    where m00 dwarfs m11 next to the segment (m00 grows like 1/dist: det / (m00 + m11)^2
+    is 1e-7 at 1e-5 px from the segment of the tests), so there only det below
+    1e-13 m00 m11 (data on one line) is singular. Nearer than about 1e-6 px m00, a central
+    moment of weights peaked at the segment, loses its digits to cancellation; a
+    non-positive diagonal then also counts as singular."""
     mu = m00 + m11
     det = m00 * m11 - m01 * m01
-    ok = det > 1e-13 * (m00 * m11 if frame else mu * mu) and mu > 0.0
+    if frame:
+        ok = m00 > 0.0 and m11 > 0.0 and det > 1e-13 * m00 * m11
+    else:
+        ok = det > 1e-13 * mu * mu and mu > 0.0
     if not ok:
         det = 1.0
     return ok, (dx * m11 - dy * m01) / det, (-dx * m01 + dy * m00) / det
