@@ -452,8 +452,8 @@ def _scalar_column(vx, vy, P, n_pts, alpha, method, omega, u, a, cc, CR, CI, OM,
     across the segment that decide the map: an exact affine map came out up to 9 px wrong
     at 1e-6 px from a segment, similarity and rigid 5e-6 px. In its own frame the
     segment's terms along it stay on one axis (now within 1e-13 px from 1e-6 px out, and
-    1e-6 px nearer, where the moments along the segment lose their digits: the points
-    there are pinned to the target segment by their weight)."""
+    within 1e-6 px nearer, where the moments along the segment lose their digits: the
+    points there are pinned to the target segment by their weight)."""
     if P.shape[0] > n_pts:
         Pf = np.empty_like(P)
         fx, fy = _segment_frame(vx, vy, P, n_pts, Pf)
