@@ -27,7 +27,17 @@ read_points, write_points, read_mesh, write_mesh
     (``mlspipe.io``).
 """
 
+import os as _os
+
 __version__ = "0.1.0"
+
+# numba's OpenMP threads (libgomp) spin after each parallel loop, by default for about as
+# long as the next library call takes: on two cores that worker holds the core that
+# cv2.remap or Open3D's search then wants (bench_warp: one 512² update plus remap 3.6 ms
+# spinning, 2.4 ms passive; mesh kernels and MeshLab's own filters unchanged). libgomp
+# reads this once, when it loads (at numba's first parallel loop or pymeshlab's import), so
+# it is set here, before any submodule; a value the user set wins.
+_os.environ.setdefault("OMP_WAIT_POLICY", "passive")
 
 __all__ = ["IMLSSurface", "APSSSurface", "MLSResult", "RIMLSSurface", "rimls_smooth", "smooth", "MLSDeformation",
            "ImageWarper", "warp_image", "RadiusSearch", "Neighbors", "read_points", "write_points", "read_mesh",

@@ -33,3 +33,18 @@ def test_numba_runs_on_openmp():
     assert proc.stdout.split()[-1] == "omp", (
         f"numba's threading layer is {proc.stdout.strip()!r}, not OpenMP: is libgomp1 installed "
         "(scripts/bootstrap.sh)?")
+
+
+def test_openmp_threads_wait_passively_unless_the_user_chose():
+    # libgomp's default spinning after each parallel loop takes the second core from the
+    # cv2.remap that follows the raster (docs/warps.md); mlspipe sets the policy at import,
+    # before libgomp loads, and leaves a user's own choice alone
+    probe = "import os, mlspipe; print(os.environ.get('OMP_WAIT_POLICY'))"
+    env = {k: v for k, v in os.environ.items() if k != "OMP_WAIT_POLICY"}
+    proc = subprocess.run([sys.executable, "-c", probe], capture_output=True, text=True, timeout=120, env=env)
+    assert proc.returncode == 0, proc.stderr
+    assert proc.stdout.split()[-1] == "passive"
+    env["OMP_WAIT_POLICY"] = "active"
+    proc = subprocess.run([sys.executable, "-c", probe], capture_output=True, text=True, timeout=120, env=env)
+    assert proc.returncode == 0, proc.stderr
+    assert proc.stdout.split()[-1] == "active"
