@@ -459,16 +459,18 @@ def _raster_kernel(FXf, FYf, nx, ny, x0, y0, step, row_lo, row_hi, nbands, fixed
 _FAR_NODE = 1e12
 
 
-@numba.njit(parallel=True, cache=True)
+@numba.njit(cache=True)
 def _node_extents(fx, fy):
     """Per grid row of cells, the lowest and highest node y; whether all nodes are finite; the
-    largest |coordinate| (one pass instead of a dozen numpy reductions per warp)."""
+    largest |coordinate| (one pass instead of a dozen numpy reductions per warp). Serial: about
+    2 ns a node, less than waking the second thread costs (about 40 us with libgomp's passive
+    wait) up to grids of some 50k nodes, and 2 ms at a per-pixel 1024^2 grid."""
     ny, nx = fx.shape
     rmin = np.empty(ny)
     rmax = np.empty(ny)
     rok = np.empty(ny, np.bool_)
     rbig = np.empty(ny)
-    for j in numba.prange(ny):
+    for j in range(ny):
         a = np.inf
         b = -np.inf
         ok = True
