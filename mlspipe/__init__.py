@@ -35,8 +35,9 @@ __version__ = "0.1.0"
 # long as the next library call takes: on two cores that worker holds the core that
 # cv2.remap or Open3D's search then wants (bench_warp: one 512² update plus remap 3.6 ms
 # spinning, 2.4 ms passive; mesh kernels and MeshLab's own filters unchanged). libgomp
-# reads this once, when it loads (at numba's first parallel loop or pymeshlab's import), so
-# it is set here, before any submodule; a value the user set wins.
+# has read this once numba's first parallel loop has run (an earlier `import pymeshlab`,
+# which ships a libgomp, was measured not to fix it), so it is set here, before any
+# submodule; a value the user set wins.
 _os.environ.setdefault("OMP_WAIT_POLICY", "passive")
 
 __all__ = ["IMLSSurface", "APSSSurface", "MLSResult", "RIMLSSurface", "rimls_smooth", "smooth", "MLSDeformation",
