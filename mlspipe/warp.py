@@ -53,8 +53,11 @@ INVERSES = ("exact", "swap")
 INTERPOLATIONS = ("nearest", "linear", "cubic", "lanczos")
 #: Border modes accepted by :func:`remap`.
 BORDERS = ("constant", "replicate", "reflect", "reflect101", "wrap")
-#: Largest weight exponent accepted (beyond it the weights under/overflow float64).
-MAX_ALPHA = 10.0
+#: Largest weight exponent accepted: up to it every method reproduces exact maps within
+#: 1e-6 px, next to handles too (tests/test_deform.py); beyond it the affine moments get
+#: too ill-conditioned for float64 (the affine identity on a precomputed grid up to 2e-5 px
+#: off at alpha 6, 1 px at 10), and the weights under/overflow soon after.
+MAX_ALPHA = 5.0
 #: Largest precomputation ImageWarper keeps with precompute='auto' (bytes).
 PRECOMPUTE_BYTES = 32 * 2**20
 #: OpenCV's remap needs image sides below this.

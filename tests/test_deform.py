@@ -7,7 +7,7 @@ import pytest
 from scipy.integrate import quad
 
 from mlspipe.kernels.deform import METHODS, MLSCoefficients, deform, segment_weights
-from mlspipe.warp import MLSDeformation, check_handles, mls_transform
+from mlspipe.warp import MAX_ALPHA, ImageWarper, MLSDeformation, check_handles, mls_transform
 
 
 def _perp(a):
@@ -112,11 +112,13 @@ def exact_map(x, p, q, method, alpha):
 
 
 @pytest.mark.parametrize("method", METHODS)
-@pytest.mark.parametrize("alpha", [1.0, 2.0])
+@pytest.mark.parametrize("alpha", [1.0, 2.0, 3.0, 5.0])
 def test_both_paths_are_exact_next_to_handles(rng, handles, method, alpha):
     """Next to a handle its weight dwarfs the others (1e36 : 1 at 1e-9 px with alpha = 2) and
     p_k - p* is rounding noise; neither the direct sums (deform()) nor the precomputed
-    coefficients may amplify it. Against exact rational arithmetic, 1e-10 to 1 px away."""
+    coefficients may amplify it. Against exact rational arithmetic, 1e-10 to 1 px away, up
+    to the largest alpha accepted (before the nearest handle's frame, affine was 1e-3 px off
+    at alpha 3 and 11 px at 5, similarity and rigid through the coefficients 1e-4 px at 3)."""
     p, q = handles
     dist = np.repeat(10.0 ** -np.arange(0, 11), 2)
     ang = rng.uniform(0, 2 * np.pi, dist.size)
@@ -168,6 +170,31 @@ def test_exact_maps_are_reproduced(rng, handles):
     # rigid does not reproduce a scaling (it is rigid), similarity does not reproduce a shear
     assert np.abs(mls_transform(v, p, p @ (s * R).T, method="rigid") - v @ (s * R).T).max() > 1
     assert np.abs(mls_transform(v, p, p @ A.T, method="similarity") - v @ A.T).max() > 1
+
+
+@pytest.mark.parametrize("method", METHODS)
+def test_identity_up_to_the_largest_alpha(rng, handles, method):
+    """q = p is the identity for every alpha accepted, on a precomputed grid and pixel by
+    pixel, next to the handles too (the maps above MAX_ALPHA are refused)."""
+    p, _ = handles
+    for alpha in (3.0, 4.5, MAX_ALPHA):
+        w = ImageWarper((200, 240), p, method=method, alpha=alpha, grid=3)
+        np.testing.assert_allclose(w.forward(p).reshape(-1, 2), w.nodes, rtol=0, atol=1e-6)
+        v = np.concatenate([p + 10.0 ** -rng.uniform(1, 9, (len(p), 1)) * rng.normal(size=p.shape),
+                            rng.uniform(-50, 250, (300, 2))])
+        np.testing.assert_allclose(mls_transform(v, p, p, method=method, alpha=alpha), v, rtol=0, atol=1e-6)
+    with pytest.raises(ValueError, match="alpha"):
+        MLSDeformation(p, p, method=method, alpha=MAX_ALPHA * 1.01)
+
+
+def test_rigid_with_all_targets_at_one_point_goes_there():
+    """Every q_k equal: q^_k = 0, so vec f = 0 and the 0/0 limit is q*. Through the
+    coefficients vec f was the rounding noise of sum c_k q_k, normalised to length |d|."""
+    p = np.array([[0.0, 0.0], [10.0, 0.0], [3.0, 7.0]])
+    q = np.full_like(p, 3.0)
+    v = np.array([[2.0, 0.0], [5.0, 5.0], [-4.0, 1.0]])
+    np.testing.assert_allclose(MLSDeformation(p, v, method="rigid")(q), np.full_like(v, 3.0), rtol=0, atol=1e-12)
+    np.testing.assert_allclose(mls_transform(v, p, q, method="rigid"), np.full_like(v, 3.0), rtol=0, atol=1e-12)
 
 
 def test_rigid_zero_over_zero_gives_centroid():

@@ -20,7 +20,8 @@ def _add_mls_options(p: argparse.ArgumentParser, *, method: bool = True) -> None
     if method:
         p.add_argument("--method", choices=METHODS, default="rigid", help="MLS deformation (default rigid)")
     p.add_argument("--alpha", type=float, default=1.0,
-                   help="weight exponent of point handles, w = 1/|p - v|^(2 alpha) (default 1; segments use 2)")
+                   help="weight exponent of point handles, w = 1/|p - v|^(2 alpha), in (0, 5] "
+                        "(default 1; segments use 2)")
     p.add_argument("--grid", type=int, default=1, metavar="STEP",
                    help="grid step in pixels where the map is evaluated (default 1 = every pixel)")
     p.add_argument("--inverse", choices=INVERSES, default="exact",

@@ -237,6 +237,20 @@ def _needs_limit(minr2, inv, psx, psy):
                                    and math.isfinite(psy))
 
 
+#: a point whose nearest point handle leaves less than this share of the weight to the
+#: other controls goes to the scalar path, in that handle's frame (:func:`_point_frame`)
+_DOMINANT = 1e-8
+
+
+@numba.njit(cache=True, error_model="numpy", inline="always")
+def _point_dominates(minr2, alpha, tot):
+    """Whether the nearest point handle (squared distance ``minr2``) holds all but
+    ``_DOMINANT`` of the total raw weight ``tot``: there p_k - p* is below the rounding of
+    image coordinates, and in them its term of the moments would be noise times w_k."""
+    w = _weight(minr2, alpha)
+    return tot - w <= _DOMINANT * w
+
+
 @numba.njit(cache=True, error_model="numpy")
 def _node(vx, vy, P, n_pts, alpha, omega, u):
     """Fill omega (K,) and u (K, 2) at v; return (snapped, px*, py*, dx, dy).
@@ -443,6 +457,31 @@ def _segment_frame(vx, vy, P, n_pts, Pf):
 
 
 @numba.njit(cache=True, error_model="numpy")
+def _point_frame(vx, vy, P, n_pts, Pf):
+    """Write to Pf the control points translated so that the point handle nearest to v is
+    at the origin, exactly; return v in that frame and its squared distance to that handle.
+    Every coefficient is invariant under the translation."""
+    K = P.shape[0]
+    best = np.inf
+    kn = 0
+    for k in range(n_pts):
+        ex = P[k, 0] - vx
+        ey = P[k, 1] - vy
+        r2 = ex * ex + ey * ey
+        if r2 < best:
+            best = r2
+            kn = k
+    ox = P[kn, 0]
+    oy = P[kn, 1]
+    for k in range(K):
+        Pf[k, 0] = P[k, 0] - ox
+        Pf[k, 1] = P[k, 1] - oy
+    Pf[kn, 0] = 0.0
+    Pf[kn, 1] = 0.0
+    return vx - ox, vy - oy, best
+
+
+@numba.njit(cache=True, error_model="numpy")
 def _scalar_column(vx, vy, P, n_pts, alpha, method, omega, u, a, cc, CR, CI, OM, DN, j, jo):
     """The coefficients of one point by the scalar path, written to column j (jo for OM).
 
@@ -454,11 +493,29 @@ def _scalar_column(vx, vy, P, n_pts, alpha, method, omega, u, a, cc, CR, CI, OM,
     segment's terms along it stay on one axis (now within 1e-13 px from 1e-6 px out, and
     within 1e-6 px nearer, where the moments along the segment lose their digits: the
     points there are pinned to the target segment by their weight)."""
-    if P.shape[0] > n_pts:
-        Pf = np.empty_like(P)
-        fx, fy = _segment_frame(vx, vy, P, n_pts, Pf)
+    Pf = np.empty_like(P)
+    if n_pts > 0:
+        # next to a point handle the same happens with its weight |p - v|^(-2 alpha): in image
+        # coordinates p_k - p* is rounding noise (1e-16 of the coordinates) while its true
+        # value is the others' share of the weight times their distance, and the noise,
+        # multiplied by w_k, swamped the affine moments (an exact affine map 11 px wrong at
+        # 1e-3 px from a handle with alpha = 5, 1e-3 px with alpha = 3; similarity and rigid
+        # through the coefficients 1e-4 px at alpha = 3). In the frame of the nearest point
+        # handle p_k - p* = -p* is accurate.
+        fx, fy, r2 = _point_frame(vx, vy, P, n_pts, Pf)
+        if P.shape[0] > n_pts:
+            Ps = np.empty_like(P)
+            gx, gy = _segment_frame(vx, vy, P, n_pts, Ps)
+            best = np.inf
+            for ka in range(n_pts, P.shape[0], 2):
+                ax = P[ka, 0]
+                ay = P[ka, 1]
+                best = min(best, _segment_dist2(vx, vy, ax, ay, P[ka + 1, 0] - ax, P[ka + 1, 1] - ay))
+            if best <= r2:  # a segment is the nearest control: its frame
+                fx, fy, Pf = gx, gy, Ps
         return _scalar_column_at(fx, fy, Pf, n_pts, alpha, method, omega, u, a, cc, CR, CI, OM, DN, j, jo, True)
-    return _scalar_column_at(vx, vy, P, n_pts, alpha, method, omega, u, a, cc, CR, CI, OM, DN, j, jo, False)
+    fx, fy = _segment_frame(vx, vy, P, n_pts, Pf)
+    return _scalar_column_at(fx, fy, Pf, n_pts, alpha, method, omega, u, a, cc, CR, CI, OM, DN, j, jo, True)
 
 
 @numba.njit(cache=True, error_model="numpy")
@@ -574,7 +631,7 @@ def _block_coefficients(V, i0, nb, P, n_pts, alpha, method, CR, CI, OM, DN, j0, 
         inv = 1.0 / tot[b]
         psx = sx[b] * inv
         psy = sy[b] * inv
-        if _needs_limit(minr2[b], inv, psx, psy):
+        if _needs_limit(minr2[b], inv, psx, psy) or (n_pts > 0 and _point_dominates(minr2[b], alpha, tot[b])):
             fix[b] = True
         tot[b] = inv
         sx[b] = psx
@@ -717,9 +774,14 @@ def _block_apply(CR, CI, OM, DN, j0, jo, nb, Q, method, out, i0, fx, fy, gx, gy)
         fy[b] = 0.0
         gx[b] = 0.0
         gy[b] = 0.0
+    # rigid's vec f is only a direction and its coefficients sum to 0: summed over q_k - q_0
+    # it carries no rounding noise of size |q| (which, normalised to length |d|, sent every
+    # point in a random direction when all targets coincide)
+    rx = Q[0, 0] if method == 2 else 0.0
+    ry = Q[0, 1] if method == 2 else 0.0
     for k in range(K):
-        qx = Q[k, 0]
-        qy = Q[k, 1]
+        qx = Q[k, 0] - rx
+        qy = Q[k, 1] - ry
         for b in range(nb):
             cr = CR[k, j0 + b]
             ci = CI[k, j0 + b]
@@ -798,11 +860,15 @@ def _block_direct(V, i0, nb, P, Q, method, alpha, Wk, R, out, flag):
         vx[b] = V[i0 + b, 0]
         vy[b] = V[i0 + b, 1]
         minr2[b] = np.inf
+    # targets relative to the first one: equal targets then give q_k - q* = 0 exactly (rigid's
+    # 0/0 limit), not the rounding of q*, which rigid normalised into a direction
+    q0x = Q[0, 0]
+    q0y = Q[0, 1]
     for k in range(K):
         px = P[k, 0]
         py = P[k, 1]
-        qx = Q[k, 0]
-        qy = Q[k, 1]
+        qx = Q[k, 0] - q0x
+        qy = Q[k, 1] - q0y
         for b in range(nb):
             ex = px - vx[b]
             ey = py - vy[b]
@@ -821,7 +887,7 @@ def _block_direct(V, i0, nb, P, Q, method, alpha, Wk, R, out, flag):
         spy[b] *= inv
         sqx[b] *= inv
         sqy[b] *= inv
-        flag[i0 + b] = _needs_limit(minr2[b], inv, spx[b], spy[b])
+        flag[i0 + b] = _needs_limit(minr2[b], inv, spx[b], spy[b]) or _point_dominates(minr2[b], alpha, tot[b])
     for k in range(K):
         px = P[k, 0]
         py = P[k, 1]
@@ -831,8 +897,8 @@ def _block_direct(V, i0, nb, P, Q, method, alpha, Wk, R, out, flag):
             hy = w * (py - spy[b])
             # centred targets: next to a handle its weight dwarfs the others and p_k - p* is
             # rounding noise, which times w_k q_k (not w_k (q_k - q*) ~ 0) would be amplified
-            qx = Q[k, 0] - sqx[b]
-            qy = Q[k, 1] - sqy[b]
+            qx = (Q[k, 0] - q0x) - sqx[b]
+            qy = (Q[k, 1] - q0y) - sqy[b]
             if method == 0:
                 s0[b] += hx * qx
                 s1[b] += hx * qy
@@ -844,6 +910,9 @@ def _block_direct(V, i0, nb, P, Q, method, alpha, Wk, R, out, flag):
             m00[b] += hx * (px - spx[b])
             m01[b] += hx * (py - spy[b])
             m11[b] += hy * (py - spy[b])
+    for b in range(nb):
+        sqx[b] += q0x
+        sqy[b] += q0y
     for b in range(nb):
         dx = vx[b] - spx[b]
         dy = vy[b] - spy[b]

@@ -161,9 +161,9 @@ properties:
       alpha:
         type: number
         exclusiveMinimum: 0
-        maximum: 10
+        maximum: 5
         default: 1.0
-        description: Weight exponent of point handles, w = 1/|p - v|^(2 alpha) (segments use 2).
+        description: Weight exponent of point handles, w = 1/|p - v|^(2 alpha) (segments use 2); at most 5.
       grid:
         type: integer
         minimum: 1
