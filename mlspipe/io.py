@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import contextlib
 import csv
+import logging
 import os
 import tempfile
 from pathlib import Path
@@ -19,6 +20,8 @@ import numpy as np
 
 from ._optional import require
 from ._typing import BoolArray, FloatArray, PathType
+
+log = logging.getLogger(__name__)
 
 __all__ = ["InputError", "read_points", "write_points", "save_field", "load_field", "atomic_path",
            "TriMesh", "read_mesh", "write_mesh", "POINT_FORMATS", "MESH_FORMATS",
@@ -424,9 +427,36 @@ def _read_obj(path: Path):
     m = ms.current_mesh()
     vertices = np.array(m.vertex_matrix(), np.float64)
     faces = np.array(m.face_matrix(), np.int64).reshape(-1, 3)
+    # PyMeshLab cleans as it reads: it drops vertices with non-finite coordinates (and
+    # renumbers the rest) and faces with out-of-range or repeated indices, silently; count
+    # what the file holds and refuse what it did not keep
+    n_v = n_vn = n_tri = 0
     with open(path, encoding="utf-8", errors="replace") as fh:
-        has_vn = any(line.startswith("vn ") for line in fh)
-    raw = np.array(m.vertex_normal_matrix(), np.float64) if has_vn else None
+        for number, line in enumerate(fh, 1):
+            if line.startswith("v "):
+                xyz = line.split()[1:4]
+                try:
+                    ok = len(xyz) == 3 and all(np.isfinite(float(t)) for t in xyz)
+                except ValueError:
+                    ok = False
+                if not ok:
+                    raise InputError(path, f"line {number}: vertex {n_v} has no three finite coordinates")
+                n_v += 1
+            elif line.startswith("vn "):
+                n_vn += 1
+            elif line.startswith("f "):
+                n_tri += max(len(line.split()) - 3, 0)  # a polygon of k corners: k - 2 triangles
+    if len(vertices) != n_v:
+        raise InputError(path, f"holds {n_v} vertices, the reader kept {len(vertices)}")
+    if len(faces) != n_tri:
+        raise InputError(path, f"{n_tri - len(faces)} of its {n_tri} triangles were dropped by the reader "
+                               "(vertex indices out of range, or a face repeating a vertex)")
+    raw = None
+    if n_vn and n_vn != n_v:
+        log.warning("%s: its %d normals are given per face corner, not per vertex (%d vertices): ignored",
+                    path, n_vn, n_v)
+    elif n_vn:
+        raw = np.array(m.vertex_normal_matrix(), np.float64)
     return vertices, faces, raw
 
 

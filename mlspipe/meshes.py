@@ -144,6 +144,8 @@ def like(mesh: Any, vertices: FloatArray, normals: FloatArray | None = None):
         out.vertices = o3d.utility.Vector3dVector(vertices)
         if normals is not None:
             out.vertex_normals = o3d.utility.Vector3dVector(normals)
+        if out.has_triangle_normals():  # the input's would describe the old geometry
+            out.compute_triangle_normals()
         return out
     if type(mesh).__module__.startswith("pymeshlab"):
         import pymeshlab as ml
@@ -201,6 +203,20 @@ def mesh_scale(vertices: ArrayLike, faces: ArrayLike, *, relax_steps: int = 3) -
     for _ in range(int(relax_steps)):
         x = (a @ x) / deg[:, None]
     return mean_edge_length(x, f)
+
+
+def _scale_if_any(v: FloatArray, f: np.ndarray) -> float | None:
+    """:func:`mesh_scale`, or the plain mean edge where the averaging collapses a tiny mesh
+    (a single triangle or tetrahedron), or None without faces or non-zero edges: an
+    explicit sigma needs no scale."""
+    if not f.size:
+        return None
+    for scale in (mesh_scale, mean_edge_length):
+        try:
+            return scale(v, f)
+        except ValueError:
+            pass
+    return None
 
 
 def vertex_normals(vertices: ArrayLike, faces: ArrayLike) -> tuple[FloatArray, np.ndarray]:
@@ -522,10 +538,10 @@ def smooth_arrays(vertices: ArrayLike, faces: ArrayLike, normals: ArrayLike | No
         return _smooth_rimls(v, f, normals, sigma=sigma, iterations=iterations, normal_mode=normal_mode,
                              cutoff=cutoff, progress=progress, tangential=tangential,
                              bias_correction=bias_correction, **method_options)
-    e = mesh_scale(v, f) if f.size else None
+    e = _scale_if_any(v, f)
     if sigma is None:
         if e is None:
-            raise ValueError("a mesh without faces needs an explicit sigma")
+            raise ValueError("a mesh without faces (or with only zero-length edges) needs an explicit sigma")
         sigma = SIGMA_EDGES * e
         iterations = ITERATIONS if iterations is None else iterations
         mode = "refined" if normal_mode == "auto" else normal_mode
@@ -542,6 +558,8 @@ def smooth_arrays(vertices: ArrayLike, faces: ArrayLike, normals: ArrayLike | No
         normal_scale = NORMAL_SCALE_EDGES * e
     if mode in ("faces", "smoothed", "refined") and not f.size:
         raise ValueError(f"normals {mode!r} need faces; this mesh has none (give normals or use 'file')")
+    if mode in ("smoothed", "refined") and e is None:
+        raise ValueError(f"normals {mode!r} need an edge length scale; every edge of this mesh has zero length")
 
     # the samples' normals
     if mode == "file":

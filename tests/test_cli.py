@@ -107,3 +107,51 @@ def test_exercise_curve_field(shared_data, tmp_path):
     run_cli("field", shared_data / "curves" / "curve_data1.mat", "-o", out, "--sigma", "0.2", "--resolution", "64")
     field = load_field(out)
     assert field["defined"].mean() > 0.5 and np.isfinite(field["f"]).all()
+
+
+def _plane(path, n=12):
+    x, y = np.meshgrid(np.arange(n), np.arange(n))
+    v = np.c_[x.ravel(), y.ravel(), np.zeros(n * n)]
+    f = [(a, a + 1, a + n + 1) for j in range(n - 1) for a in range(j * n, j * n + n - 1)]
+    f += [(a, a + n + 1, a + n) for j in range(n - 1) for a in range(j * n, j * n + n - 1)]
+    path.write_text(f"OFF\n{len(v)} {len(f)} 0\n" + "".join(f"{r[0]} {r[1]} {r[2]}\n" for r in v)
+                    + "".join(f"3 {a} {b} {c}\n" for a, b, c in f))
+    return path
+
+
+def _one_line_error(proc, *needles):
+    assert proc.returncode == 1
+    lines = proc.stderr.strip().splitlines()
+    assert len(lines) == 1 and "Traceback" not in proc.stderr, proc.stderr
+    for needle in needles:
+        assert needle in lines[0], lines[0]
+
+
+def test_mesh_commands_fail_in_one_line_before_writing(tmp_path):
+    mesh = tmp_path / "s.ply"
+    run_cli("-q", "get-mesh", "primitive:sphere", "--resolution", "8", "-o", mesh)
+    # an unwritable chart format: refused before the tables are written
+    _one_line_error(run_cli("-q", "compare", mesh, "--meshlab", "taubin", "--chart", tmp_path / "c.txt",
+                            "-o", tmp_path / "e" / "t.csv", check=False), "--chart", "c.txt")
+    assert not (tmp_path / "e").exists()
+    # --info naming a directory: refused before the mesh is written
+    (tmp_path / "info.json").mkdir()
+    _one_line_error(run_cli("-q", "smooth", mesh, "-o", tmp_path / "p" / "out.off", "--info", tmp_path / "info.json",
+                            check=False), "--info", "is a directory")
+    assert not (tmp_path / "p").exists()
+    _one_line_error(run_cli("-q", "render", mesh, "--size", "0", "-o", tmp_path / "r.png", check=False), "--size")
+    assert not (tmp_path / "r.png").exists()
+    # a MeshLab filter that moves nothing (RIMLS on a plane) is refused in one line, not a traceback
+    plane = _plane(tmp_path / "plane.off")
+    _one_line_error(run_cli("-q", "compare", plane, "--meshlab", "rimls", "-o", tmp_path / "c.csv", check=False),
+                    "rimls moved 0")
+    assert not (tmp_path / "c.csv").exists()
+
+
+def test_smooth_with_sigma_needs_no_edge_scale(tmp_path):
+    # a tetrahedron: three steps of 1-ring averaging collapse it to a point, so the mesh
+    # scale is 0; with --sigma given none is needed
+    tet = tmp_path / "tet.off"
+    tet.write_text("OFF\n4 4 0\n0 0 0\n1 0 0\n0 1 0\n0 0 1\n3 0 2 1\n3 0 1 3\n3 0 3 2\n3 1 2 3\n")
+    run_cli("-q", "smooth", tet, "-o", tmp_path / "t.off", "--sigma", "0.5")
+    assert (tmp_path / "t.off").exists()

@@ -216,3 +216,25 @@ def test_obj_keeps_file_vertex_order():
     ms.load_new_mesh(str(path))
     assert np.array_equal(ours.vertices, ms.current_mesh().vertex_matrix())
     assert ours.vertices.shape == (28088, 3) and ours.normals is not None
+
+
+@pytest.mark.parametrize("body, message", [
+    ("v 0 0 0\nv 1 0 0\nv nan 1 0\nv 0 1 0\nf 1 2 4\n", "line 3: vertex 2 has no three finite coordinates"),
+    ("v 0 0 0\nv 1 0 0\nv 0 1 0\nv 1 1 0\nf 1 2 3\nf 2 4 9\n", "1 of its 2 triangles were dropped"),
+    ("v 0 0 0\nv 1 0 0\nv 0 1 0\nv 1 1 0\nf 1 2 3\nf 2 3 3\n", "1 of its 2 triangles were dropped"),
+])
+def test_obj_that_the_reader_would_clean_is_refused(tmp_path, body, message):
+    # PyMeshLab drops such vertices (renumbering the rest) and faces without a word
+    path = write(tmp_path / "bad.obj", body)
+    with pytest.raises(InputError, match=message):
+        read_mesh(path)
+
+
+def test_obj_per_corner_normals_are_not_taken_for_vertex_normals(tmp_path):
+    # one "vn" for every corner: PyMeshLab's per-vertex normals would be its own, not the file's
+    path = write(tmp_path / "corner.obj", "v 0 0 0\nv 1 0 0\nv 0 1 0\nv 1 1 0\nvn 1 0 0\n"
+                                          "f 1//1 2//1 3//1\nf 2//1 4//1 3//1\n")
+    m = read_mesh(path)
+    assert m.normals is None and m.faces.shape == (2, 3)
+    quad = read_mesh(write(tmp_path / "quad.obj", "v 0 0 0\nv 1 0 0\nv 1 1 0\nv 0 1 0\nf 1 2 3 4\n"))
+    assert quad.faces.shape == (2, 3)  # a polygon of k corners is k - 2 triangles

@@ -518,3 +518,16 @@ def test_bias_correction_measures_the_noise_and_centres_the_sphere():
     sphere_fit = smooth_arrays(noisy.vertices, noisy.faces, bias_correction=False)
     assert sphere_fit.info["method"] == "apss"
     assert abs(np.mean(np.linalg.norm(sphere_fit.vertices, axis=1) - 1)) < 0.1 * sigma**2 / 2
+
+
+def test_open3d_result_has_its_own_triangle_normals():
+    # the input's triangle normals describe the input's geometry, not the smoothed one
+    o3d = pytest.importorskip("open3d")
+    mesh = o3d.geometry.TriangleMesh.create_sphere(radius=1.0, resolution=12)
+    rng = np.random.default_rng(3)
+    mesh.vertices = o3d.utility.Vector3dVector(np.asarray(mesh.vertices) * rng.uniform(0.7, 1.3, (len(mesh.vertices), 1)))
+    mesh.compute_triangle_normals()
+    out = smooth(mesh, sigma=0.4, iterations=3)
+    want = o3d.geometry.TriangleMesh(out)
+    want.compute_triangle_normals()
+    np.testing.assert_allclose(np.asarray(out.triangle_normals), np.asarray(want.triangle_normals), atol=1e-12)

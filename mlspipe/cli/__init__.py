@@ -68,7 +68,9 @@ def main(argv: Sequence[str] | None = None) -> int:
 
     try:
         return int(args.func(args) or 0)
-    except (InputError, ValueError, OSError) as exc:
+    except (InputError, ValueError, OSError, RuntimeError) as exc:
+        # RuntimeError: a PyMeshLab filter that did nothing (mlspipe.reference.ReferenceError),
+        # Open3D's renderer failing; one line like every other error
         msg = str(exc)
         if isinstance(exc, OSError) and exc.filename and str(exc.filename) not in msg:
             msg = f"{exc.filename}: {msg}"

@@ -184,10 +184,19 @@ def run_add_noise(args) -> int:
     return 0
 
 
+def _not_a_directory(path, option: str) -> None:
+    """An output that names an existing directory fails only after the work is done, with
+    the other outputs already written: refuse it up front."""
+    if path is not None and Path(path).is_dir():
+        raise ValueError(f"{option} {path}: is a directory")
+
+
 def run_smooth(args) -> int:
     from ..io import InputError, atomic_path, read_mesh, write_mesh
     from ..meshes import mesh_scale, smooth_arrays
 
+    _not_a_directory(args.output, "-o")
+    _not_a_directory(args.info, "--info")
     m = read_mesh(args.mesh)
     sigma = args.sigma
     if args.sigma_edges is not None:
@@ -239,6 +248,16 @@ def run_smooth(args) -> int:
     return 0
 
 
+def _check_image_format(path, option: str) -> None:
+    """A figure's extension must be one matplotlib writes: checked before the work is done."""
+    from matplotlib.backend_bases import FigureCanvasBase
+
+    ext = Path(path).suffix.lower().lstrip(".")
+    if ext not in FigureCanvasBase.get_supported_filetypes():
+        raise ValueError(f"{option} {path}: cannot write a .{ext or '(none)'} image; use one of "
+                         f"{', '.join(sorted(FigureCanvasBase.get_supported_filetypes()))}")
+
+
 def _label_path(spec: str) -> tuple[str, str]:
     if "=" not in spec:
         return Path(spec).stem, spec
@@ -253,6 +272,12 @@ def run_compare(args) -> int:
     from ..io import InputError, read_mesh
     from ..render import plot_compare
 
+    out = Path(args.output)
+    json_path = Path(args.json) if args.json else out.with_suffix(".json")
+    chart = Path(args.chart) if args.chart else out.with_suffix(".png")
+    for path, option in ((out, "-o"), (json_path, "--json"), (chart, "--chart")):
+        _not_a_directory(path, option)
+    _check_image_format(chart, "--chart")
     inp = read_mesh(args.input)
     clean = read_mesh(args.clean) if args.clean else None
     if clean is not None and clean.vertices.shape != inp.vertices.shape:
@@ -271,9 +296,6 @@ def run_compare(args) -> int:
     with Timer(f"comparison of {len(filters)} PyMeshLab filters and {len(results)} result(s)"):
         rows = compare_meshes(inp.vertices, inp.faces, results, clean=None if clean is None else clean.vertices,
                               filters=filters, filter_scale=args.filter_scale)
-    out = Path(args.output)
-    json_path = Path(args.json) if args.json else out.with_suffix(".json")
-    chart = Path(args.chart) if args.chart else out.with_suffix(".png")
     write_table(out, json_path, rows, meta=dict(input=str(args.input), clean=args.clean,
                                                  reference="clean" if clean is not None else "input"))
     plot_compare(chart, rows, title=f"{args.title or Path(args.input).stem}: error against the "
@@ -292,6 +314,12 @@ def run_render(args) -> int:
     from ..metrics import bbox_diagonal, point_to_surface, vertex_errors
     from ..render import render_mesh_panels
 
+    if args.size < 16:
+        raise ValueError(f"--size must be at least 16 pixels, got {args.size}")
+    if args.vmax is not None and not (np.isfinite(args.vmax) and args.vmax > 0):
+        raise ValueError(f"--vmax must be a positive number, got {args.vmax}")
+    _not_a_directory(args.output, "-o")
+    _check_image_format(args.output, "-o")
     meshes = [read_mesh(p) for p in args.meshes]
     for p, m in zip(args.meshes, meshes):
         if not len(m.faces):
