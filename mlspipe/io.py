@@ -571,6 +571,9 @@ def write_image(path: PathType, image: np.ndarray) -> None:
     if path.suffix.lower() not in IMAGE_FORMATS:
         raise ValueError(f"{path}: unknown image format {path.suffix!r} (known: {', '.join(IMAGE_FORMATS)})")
     cv2 = require("cv2", "writing images")
+    if image.ndim == 3 and image.shape[2] == 4 and path.suffix.lower() in (".jpg", ".jpeg", ".bmp"):
+        log.warning("%s: %s keeps no alpha channel; the transparency is dropped (write .png or .tif to keep it)",
+                    path, path.suffix)
     if image.ndim == 3 and image.shape[2] in (3, 4):
         image = cv2.cvtColor(image, cv2.COLOR_RGB2BGR if image.shape[2] == 3 else cv2.COLOR_RGBA2BGRA)
     with atomic_path(path) as tmp:

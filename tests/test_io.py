@@ -238,3 +238,17 @@ def test_obj_per_corner_normals_are_not_taken_for_vertex_normals(tmp_path):
     assert m.normals is None and m.faces.shape == (2, 3)
     quad = read_mesh(write(tmp_path / "quad.obj", "v 0 0 0\nv 1 0 0\nv 1 1 0\nv 0 1 0\nf 1 2 3 4\n"))
     assert quad.faces.shape == (2, 3)  # a polygon of k corners is k - 2 triangles
+
+
+def test_writing_alpha_to_jpeg_says_it_is_dropped(tmp_path, caplog):
+    from mlspipe.io import read_image, write_image
+
+    rgba = np.zeros((8, 8, 4), np.uint8)
+    rgba[..., 3] = 128
+    with caplog.at_level("WARNING", logger="mlspipe.io"):
+        write_image(tmp_path / "a.jpg", rgba)
+    assert "alpha" in caplog.text and read_image(tmp_path / "a.jpg").shape[2] == 3
+    caplog.clear()
+    with caplog.at_level("WARNING", logger="mlspipe.io"):
+        write_image(tmp_path / "a.png", rgba)
+    assert not caplog.text

@@ -516,6 +516,26 @@ def test_cli_errors(tmp_path, files):
     assert "--alpha" in msg
 
 
+def test_cli_errors_found_in_review(tmp_path, files):
+    img, h = files
+    # --fill is checked before the warp, and named as the option
+    assert "--fill" in _fails(tmp_path, "warp", img, "--handles", h, "--fill", "mauve")
+    # swap with coinciding targets: the message speaks of the targets
+    p = json.loads(h.read_text())["source"]
+    same = tmp_path / "same.json"
+    same.write_text(json.dumps({"source": p, "target": [[30.0, 30.0]] * len(p)}))
+    msg = _fails(tmp_path, "-q", "warp", img, "--handles", same, "--inverse", "swap")
+    assert str(same) in msg and "target handles 0 and 1 coincide" in msg and "source handles" not in msg
+    # a figure format matplotlib cannot write, and a --warped image of another size
+    out = tmp_path / "fig.xyz"
+    proc = run_cli("warp-figure", img, "--handles", h, "-o", out, check=False)
+    assert proc.returncode == 1 and "-o" in proc.stderr and "fig.xyz" in proc.stderr and not out.exists()
+    small = tmp_path / "small.png"
+    write_image(small, np.zeros((12, 20, 3), np.uint8))
+    msg = _fails(tmp_path, "-q", "warp-figure", img, "--handles", h, "--warped", f"rigid={small}")
+    assert "small.png" in msg and "20 x 12" in msg
+
+
 def test_exercise_gingerbread(shared_data, tmp_path):
     """The exercise's ginger.png with the project's handle sets: the joints lie on the figure."""
     img = shared_data / "images" / "ginger.png"

@@ -39,6 +39,20 @@ class Timer:
             log.info("%s: done in %.2f s", self.what, time.perf_counter() - self.t0)
 
 
+def check_figure_format(path, option: str) -> None:
+    """A figure's extension must be one matplotlib writes: checked before the work is done,
+    so that a bad one costs nothing and leaves nothing behind."""
+    from pathlib import Path
+
+    from matplotlib.backend_bases import FigureCanvasBase
+
+    ext = Path(path).suffix.lower().lstrip(".")
+    kinds = FigureCanvasBase.get_supported_filetypes()
+    if ext not in kinds:
+        raise ValueError(f"{option} {path}: cannot write a .{ext or '(none)'} image; use one of "
+                         f"{', '.join(sorted(kinds))}")
+
+
 def build_parser() -> argparse.ArgumentParser:
     import importlib
 

@@ -11,7 +11,7 @@ import json
 import logging
 from pathlib import Path
 
-from . import Timer
+from . import Timer, check_figure_format
 from .rimls_options import add_rimls_options, rimls_kwargs
 
 log = logging.getLogger("mlspipe")
@@ -248,16 +248,6 @@ def run_smooth(args) -> int:
     return 0
 
 
-def _check_image_format(path, option: str) -> None:
-    """A figure's extension must be one matplotlib writes: checked before the work is done."""
-    from matplotlib.backend_bases import FigureCanvasBase
-
-    ext = Path(path).suffix.lower().lstrip(".")
-    if ext not in FigureCanvasBase.get_supported_filetypes():
-        raise ValueError(f"{option} {path}: cannot write a .{ext or '(none)'} image; use one of "
-                         f"{', '.join(sorted(FigureCanvasBase.get_supported_filetypes()))}")
-
-
 def _label_path(spec: str) -> tuple[str, str]:
     if "=" not in spec:
         return Path(spec).stem, spec
@@ -277,7 +267,7 @@ def run_compare(args) -> int:
     chart = Path(args.chart) if args.chart else out.with_suffix(".png")
     for path, option in ((out, "-o"), (json_path, "--json"), (chart, "--chart")):
         _not_a_directory(path, option)
-    _check_image_format(chart, "--chart")
+    check_figure_format(chart, "--chart")
     inp = read_mesh(args.input)
     clean = read_mesh(args.clean) if args.clean else None
     if clean is not None and clean.vertices.shape != inp.vertices.shape:
@@ -319,7 +309,7 @@ def run_render(args) -> int:
     if args.vmax is not None and not (np.isfinite(args.vmax) and args.vmax > 0):
         raise ValueError(f"--vmax must be a positive number, got {args.vmax}")
     _not_a_directory(args.output, "-o")
-    _check_image_format(args.output, "-o")
+    check_figure_format(args.output, "-o")
     meshes = [read_mesh(p) for p in args.meshes]
     for p, m in zip(args.meshes, meshes):
         if not len(m.faces):

@@ -5,7 +5,7 @@ from __future__ import annotations
 import argparse
 import logging
 
-from . import Timer
+from . import Timer, check_figure_format
 
 log = logging.getLogger("mlspipe")
 
@@ -134,8 +134,11 @@ def _warp_one(image, handles, args, method: str, path_handles: str):
                f"alpha={args.alpha:g}, grid step {args.grid}, {args.inverse} inverse, {w} x {h}"):
         try:
             bmap = warper.map(handles.target, target_segments=handles.target_segments)
-        except ValueError as exc:  # swap: the targets act as sources
-            raise InputError(path_handles, f"target handles cannot be inverted ({exc})") from None
+        except ValueError as exc:
+            if args.inverse == "swap":  # the targets act as the source handles of the reverse map
+                raise InputError(path_handles, "--inverse swap needs targets that can serve as the handles of "
+                                 f"the reverse map: {str(exc).replace('source', 'target')}") from None
+            raise InputError(path_handles, f"the deformed grid cannot be inverted ({exc})") from None
         out = remap(image, bmap, interpolation=args.interpolation, border=args.border, fill=args.fill)
     covered = bmap.covered
     if args.inverse == "exact":
@@ -144,10 +147,21 @@ def _warp_one(image, handles, args, method: str, path_handles: str):
     return out
 
 
+def _check_fill(args, image) -> None:
+    """--fill is parsed before any work, and its errors name the option."""
+    from ..warp import parse_fill
+
+    try:
+        parse_fill(args.fill, 1 if image.ndim == 2 else image.shape[2])
+    except ValueError as exc:
+        raise ValueError(f"--{exc}") from None
+
+
 def run_warp(args) -> int:
     from ..io import read_handles, read_image, write_image
 
     image = read_image(args.image)
+    _check_fill(args, image)
     handles = read_handles(args.handles)
     out = _warp_one(image, handles, args, args.method, args.handles)
     write_image(args.output, out)
@@ -156,11 +170,13 @@ def run_warp(args) -> int:
 
 
 def run_warp_figure(args) -> int:
-    from ..io import read_handles, read_image
+    from ..io import InputError, read_handles, read_image
     from ..render import plot_warps
     from ..warp import METHODS
 
+    check_figure_format(args.output, "-o")
     image = read_image(args.image)
+    _check_fill(args, image)
     handles = read_handles(args.handles)
     given = {}
     for item in args.warped:
@@ -168,6 +184,9 @@ def run_warp_figure(args) -> int:
         if not sep or method not in METHODS:
             raise ValueError(f"--warped must be METHOD=PATH with METHOD in {', '.join(METHODS)}, got {item!r}")
         given[method] = read_image(path)
+        if given[method].shape[:2] != image.shape[:2]:
+            raise InputError(path, f"is {given[method].shape[1]} x {given[method].shape[0]} px, the source "
+                                   f"{args.image} {image.shape[1]} x {image.shape[0]}: not its warp")
     panels = {}
     for method in METHODS:
         panels[method] = given[method] if method in given else _warp_one(image, handles, args, method, args.handles)
