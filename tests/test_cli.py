@@ -140,6 +140,9 @@ def test_mesh_commands_fail_in_one_line_before_writing(tmp_path):
                             check=False), "--info", "is a directory")
     assert not (tmp_path / "p").exists()
     _one_line_error(run_cli("-q", "render", mesh, "--size", "0", "-o", tmp_path / "r.png", check=False), "--size")
+    for option, value in (("--normal-scale", "-1"), ("--normal-scale", "nan"), ("--tangential", "-2")):
+        _one_line_error(run_cli("-q", "smooth", mesh, "-o", tmp_path / "n.off", option, value, check=False), option)
+    assert not (tmp_path / "n.off").exists()
     assert not (tmp_path / "r.png").exists()
     # a MeshLab filter that moves nothing (RIMLS on a plane) is refused in one line, not a traceback
     plane = _plane(tmp_path / "plane.off")

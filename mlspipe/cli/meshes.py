@@ -197,6 +197,10 @@ def run_smooth(args) -> int:
 
     _not_a_directory(args.output, "-o")
     _not_a_directory(args.info, "--info")
+    if args.normal_scale is not None and not (args.normal_scale > 0 and args.normal_scale < float("inf")):
+        raise ValueError(f"--normal-scale must be a positive length, got {args.normal_scale}")
+    if args.tangential is not None and args.tangential < 0:
+        raise ValueError(f"--tangential must be >= 0, got {args.tangential}")
     m = read_mesh(args.mesh)
     sigma = args.sigma
     if args.sigma_edges is not None:
