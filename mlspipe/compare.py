@@ -34,22 +34,38 @@ COLUMNS = ("method", "seconds", "vertex_rms", "vertex_max", "out_to_ref_rms", "r
 SHARP_ANGLE = 30.0
 
 
-def mesh_metrics(vertices: FloatArray, reference: FloatArray, faces: np.ndarray) -> dict:
-    """Errors of ``vertices`` against ``reference`` (same faces and vertex order), relative to the
-    reference's bbox diagonal: per-vertex distance (RMS, max), surface distance each way (RMS),
-    both ways (RMS, Hausdorff), and face-normal angle error (mean, 95th percentile, degrees), over
-    all faces and over the faces touching a sharp edge of the reference (dihedral angle >
-    :data:`SHARP_ANGLE`; None where it has none)."""
-    from .metrics import (bbox_diagonal, normal_angle_errors, sharp_edge_faces, summarize, surface_distance,
-                          vertex_errors)
+def mesh_metrics(vertices: FloatArray, reference: FloatArray, faces: np.ndarray, *,
+                 out_faces: np.ndarray | None = None) -> dict:
+    """Errors of ``vertices`` against ``reference``, relative to the reference's bbox diagonal:
+    per-vertex distance (RMS, max; only where the connectivity matches), surface distance each
+    way (RMS), both ways (RMS, Hausdorff), and face-normal angle error (mean, 95th
+    percentile, degrees), over all faces and over the faces touching a sharp edge of the
+    reference (dihedral angle > :data:`SHARP_ANGLE`; None where it has none).
+
+    ``faces`` are the reference's. A result with other faces (``out_faces``, for example a
+    remeshed one) has no per-vertex distance (None); its normal error is taken against the
+    reference face closest to each of its faces' centroids."""
+    from .metrics import (bbox_diagonal, closest_face_normal_errors, normal_angle_errors, sharp_edge_faces,
+                          summarize, surface_distance, vertex_errors)
 
     diag = bbox_diagonal(reference)
-    ve = summarize(vertex_errors(vertices, reference))
-    sd = surface_distance(vertices, faces, reference, faces)
-    errors = normal_angle_errors(vertices, reference, faces)
+    sharp_ref = sharp_edge_faces(reference, faces, angle=SHARP_ANGLE)
+    same = out_faces is None or (np.shape(out_faces) == np.shape(faces) and np.array_equal(out_faces, faces)
+                                 and np.shape(vertices) == np.shape(reference))
+    if same:
+        ve = summarize(vertex_errors(vertices, reference))
+        sd = surface_distance(vertices, faces, reference, faces)
+        errors = normal_angle_errors(vertices, reference, faces)
+        sharp = sharp_ref
+        vertex_rms, vertex_max = ve.rms / diag, ve.max / diag
+    else:
+        out_faces = np.asarray(out_faces, np.int64).reshape(-1, 3)
+        sd = surface_distance(vertices, out_faces, reference, faces)
+        errors, near = closest_face_normal_errors(vertices, out_faces, reference, faces)
+        sharp = sharp_ref[near]
+        vertex_rms = vertex_max = None
     ang = summarize(errors)
-    sharp = sharp_edge_faces(reference, faces, angle=SHARP_ANGLE)
-    return dict(vertex_rms=ve.rms / diag, vertex_max=ve.max / diag, out_to_ref_rms=sd.a_to_b.rms / diag,
+    return dict(vertex_rms=vertex_rms, vertex_max=vertex_max, out_to_ref_rms=sd.a_to_b.rms / diag,
                 ref_to_out_rms=sd.b_to_a.rms / diag, surface_rms=sd.rms / diag, hausdorff=sd.hausdorff / diag,
                 normal_mean_deg=ang.mean, normal_p95_deg=ang.p95,
                 sharp_normal_mean_deg=float(errors[sharp].mean()) if sharp.any() else None,
@@ -78,7 +94,8 @@ def run_meshlab(name: str, vertices: FloatArray, faces: np.ndarray, *, filter_sc
 def compare_meshes(vertices: FloatArray, faces: np.ndarray, results: dict[str, FloatArray], *,
                    clean: FloatArray | None = None, filters=MESHLAB_METHODS, filter_scale: float = 4.0) -> list[dict]:
     """Rows of the comparison table: the input (when there is a clean mesh), each PyMeshLab
-    filter in ``filters`` (timed), and each of ``results`` (label -> vertices)."""
+    filter in ``filters`` (timed), and each of ``results`` (label -> vertices with the
+    input's faces, or a ``(vertices, faces)`` pair for a result with its own connectivity)."""
     ref = vertices if clean is None else np.asarray(clean, np.float64)
     rows = []
     if clean is not None:
@@ -91,7 +108,9 @@ def compare_meshes(vertices: FloatArray, faces: np.ndarray, results: dict[str, F
         rows.append(dict(method=label, seconds=dt, **mesh_metrics(out, ref, faces)))
         log.info("%s: %.2f s", label, dt)
     for label, out in results.items():
-        rows.append(dict(method=label, seconds=float("nan"), **mesh_metrics(np.asarray(out, np.float64), ref, faces)))
+        out_v, out_f = out if isinstance(out, tuple) else (out, None)
+        rows.append(dict(method=label, seconds=float("nan"),
+                         **mesh_metrics(np.asarray(out_v, np.float64), ref, faces, out_faces=out_f)))
     for r in rows:
         for k, v in r.items():
             if isinstance(v, float) and not np.isfinite(v):

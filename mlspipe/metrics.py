@@ -100,6 +100,29 @@ def normal_angle_errors(vertices: ArrayLike, reference: ArrayLike, faces: ArrayL
     return np.degrees(np.arccos(cos))
 
 
+def closest_faces(points: ArrayLike, vertices: ArrayLike, faces: ArrayLike) -> np.ndarray:
+    """(k,) index of the face of a triangle mesh closest to each point (Open3D's
+    ``RaycastingScene.compute_closest_points``, float32)."""
+    o3d = require("open3d", "closest-face queries")
+    scene = o3d.t.geometry.RaycastingScene()
+    scene.add_triangles(o3d.core.Tensor(np.asarray(vertices, np.float32)),
+                        o3d.core.Tensor(np.asarray(faces, np.uint32)))
+    hit = scene.compute_closest_points(o3d.core.Tensor(np.asarray(points, np.float32)))
+    return hit["primitive_ids"].numpy().astype(np.int64)
+
+
+def closest_face_normal_errors(vertices: ArrayLike, faces: ArrayLike, reference: ArrayLike,
+                               reference_faces: ArrayLike) -> tuple[FloatArray, np.ndarray]:
+    """For meshes with different faces: the angle in degrees between each face's normal and
+    the normal of the reference face closest to its centroid; and that face's index."""
+    v = np.asarray(vertices, np.float64)
+    f = np.asarray(faces, np.int64)
+    near = closest_faces(v[f].mean(axis=1), reference, reference_faces)
+    cos = np.clip(np.einsum("ij,ij->i", face_normals(v, f), face_normals(reference, reference_faces)[near]),
+                  -1.0, 1.0)
+    return np.degrees(np.arccos(cos)), near
+
+
 def sharp_edge_faces(vertices: ArrayLike, faces: ArrayLike, *, angle: float = 30.0) -> np.ndarray:
     """(m,) bool: faces touching an edge whose dihedral angle exceeds ``angle`` degrees.
 

@@ -158,3 +158,19 @@ def test_smooth_with_sigma_needs_no_edge_scale(tmp_path):
     tet.write_text("OFF\n4 4 0\n0 0 0\n1 0 0\n0 1 0\n0 0 1\n3 0 2 1\n3 0 1 3\n3 0 3 2\n3 1 2 3\n")
     run_cli("-q", "smooth", tet, "-o", tmp_path / "t.off", "--sigma", "0.5")
     assert (tmp_path / "t.off").exists()
+
+
+def test_compare_takes_a_remeshed_result(tmp_path):
+    o3d = pytest.importorskip("open3d")
+    from mlspipe.io import write_mesh
+
+    sphere = o3d.geometry.TriangleMesh.create_sphere(radius=1.0, resolution=10)
+    fine = sphere.subdivide_midpoint(1)
+    write_mesh(tmp_path / "in.ply", np.asarray(sphere.vertices), np.asarray(sphere.triangles))
+    write_mesh(tmp_path / "fine.ply", np.asarray(fine.vertices), np.asarray(fine.triangles))
+    run_cli("-q", "compare", tmp_path / "in.ply", "--meshlab", "", "--result", f"fine={tmp_path / 'fine.ply'}",
+            "-o", tmp_path / "t.csv")
+    import json
+
+    row = json.loads((tmp_path / "t.json").read_text())["rows"][0]
+    assert row["method"] == "fine" and row["vertex_rms"] is None and row["hausdorff"] < 1e-6

@@ -90,3 +90,42 @@ def test_sharp_edges_of_a_box():
     assert sharp.any() and not sharp.all()
     v, f = grid_plane(5)
     assert not sharp_edge_faces(v, f).any()
+
+
+def test_remeshed_result_is_compared_by_surface_and_closest_face():
+    """A result with other faces (item 6: per-vertex distance only where the connectivity
+    matches): the sphere's midpoint subdivision is the same surface, so surface distances
+    and normal errors are 0 and there is no per-vertex distance; the same vertices with
+    other faces are not a per-vertex match either."""
+    o3d = pytest.importorskip("open3d")
+    from mlspipe.compare import compare_meshes
+
+    sphere = o3d.geometry.TriangleMesh.create_sphere(radius=1.0, resolution=10)
+    v, f = np.asarray(sphere.vertices), np.asarray(sphere.triangles).astype(np.int64)
+    fine = sphere.subdivide_midpoint(1)
+    fv, ff = np.asarray(fine.vertices), np.asarray(fine.triangles).astype(np.int64)
+    rows = compare_meshes(v, f, {"same": v.copy(), "remeshed": (fv, ff), "reordered": (v.copy(), f[:, [1, 2, 0]][::-1])},
+                          filters=())
+    by = {r["method"]: r for r in rows}
+    assert by["same"]["vertex_rms"] == 0.0 and by["same"]["hausdorff"] < 1e-6
+    for name in ("remeshed", "reordered"):
+        r = by[name]
+        assert r["vertex_rms"] is None and r["vertex_max"] is None
+        assert r["surface_rms"] < 1e-6 and r["hausdorff"] < 1e-6  # float32 closest points
+        assert r["normal_p95_deg"] < 1e-2
+
+
+def test_closest_face_normal_errors_of_a_tilted_plane():
+    from mlspipe.metrics import closest_face_normal_errors
+
+    n = 8
+    x, y = np.meshgrid(np.linspace(-1, 1, n), np.linspace(-1, 1, n))
+    v = np.c_[x.ravel(), y.ravel(), np.zeros(n * n)]
+    f = np.array([(j * n + i, j * n + i + 1, (j + 1) * n + i + 1) for j in range(n - 1) for i in range(n - 1)]
+                 + [(j * n + i, (j + 1) * n + i + 1, (j + 1) * n + i) for j in range(n - 1) for i in range(n - 1)])
+    t = np.radians(10.0)
+    tilted = v @ np.array([[1, 0, 0], [0, np.cos(t), -np.sin(t)], [0, np.sin(t), np.cos(t)]]).T
+    small = tilted[:, :] * 0.5  # well inside the reference, every centroid over some face
+    err, near = closest_face_normal_errors(small, f, v, f)
+    np.testing.assert_allclose(err, 10.0, atol=1e-4)
+    assert near.min() >= 0 and near.max() < len(f)

@@ -102,14 +102,16 @@ def register(sub: argparse._SubParsersAction) -> None:
                                    "with unit area-weighted normals of INPUT, called the working way), Taubin, "
                                    "Laplacian and two-step smoothing on INPUT, each verified to have moved the "
                                    "vertices, and our own results (--result), then compute metrics against --clean "
-                                   "(or INPUT when there is no ground truth): per-vertex distance, surface distance "
+                                   "(or INPUT when there is no ground truth): per-vertex distance (where a result keeps INPUT's "
+                                   "connectivity), surface distance "
                                    "RMS and Hausdorff both ways, face-normal angle error (mean, 95th percentile); "
                                    "distances relative to the reference's bbox diagonal. Writes a CSV table, the "
                                    "same as JSON, and a bar chart.")
     p.add_argument("input", help="the mesh every method smooths")
     p.add_argument("--clean", default=None, help="ground truth with the same vertex order (optional)")
     p.add_argument("--result", action="append", default=[], metavar="LABEL=MESH",
-                   help="one of our results to include (repeatable)")
+                   help="one of our results to include (repeatable); one with other faces (remeshed) gets "
+                        "no per-vertex distance, and its normals are compared with the closest reference face")
     p.add_argument("--meshlab", default="rimls,apss,taubin,laplacian,two_step",
                    help="comma-separated PyMeshLab filters to run ('' for none)")
     p.add_argument("--filter-scale", type=float, default=4.0, help="FilterScale of MeshLab's MLS filters")
@@ -262,6 +264,8 @@ def _label_path(spec: str) -> tuple[str, str]:
 
 
 def run_compare(args) -> int:
+    import numpy as np
+
     from ..compare import compare_meshes, write_table
     from ..io import InputError, read_mesh
     from ..render import plot_compare
@@ -283,9 +287,13 @@ def run_compare(args) -> int:
     for spec in args.result:
         label, path = _label_path(spec)
         m = read_mesh(path)
-        if m.vertices.shape != inp.vertices.shape:
-            raise InputError(path, f"has {len(m.vertices)} vertices, the input {len(inp.vertices)}")
-        results[label] = m.vertices
+        if not len(m.faces):
+            raise InputError(path, "has no faces: the comparison needs a triangle mesh")
+        same = m.vertices.shape == inp.vertices.shape and np.array_equal(m.faces, inp.faces)
+        if not same:
+            log.info("%s: other connectivity than %s: no per-vertex distance, normals against the closest face",
+                     path, args.input)
+        results[label] = m.vertices if same else (m.vertices, m.faces)
     filters = [f.strip() for f in args.meshlab.split(",") if f.strip()]
     with Timer(f"comparison of {len(filters)} PyMeshLab filters and {len(results)} result(s)"):
         rows = compare_meshes(inp.vertices, inp.faces, results, clean=None if clean is None else clean.vertices,
