@@ -50,8 +50,7 @@ def mesh_metrics(vertices: FloatArray, reference: FloatArray, faces: np.ndarray,
 
     diag = bbox_diagonal(reference)
     sharp_ref = sharp_edge_faces(reference, faces, angle=SHARP_ANGLE)
-    same = out_faces is None or (np.shape(out_faces) == np.shape(faces) and np.array_equal(out_faces, faces)
-                                 and np.shape(vertices) == np.shape(reference))
+    same = out_faces is None or (np.array_equal(out_faces, faces) and np.shape(vertices) == np.shape(reference))
     if same:
         ve = summarize(vertex_errors(vertices, reference))
         sd = surface_distance(vertices, faces, reference, faces)
@@ -95,7 +94,8 @@ def compare_meshes(vertices: FloatArray, faces: np.ndarray, results: dict[str, F
                    clean: FloatArray | None = None, filters=MESHLAB_METHODS, filter_scale: float = 4.0) -> list[dict]:
     """Rows of the comparison table: the input (when there is a clean mesh), each PyMeshLab
     filter in ``filters`` (timed), and each of ``results`` (label -> vertices with the
-    input's faces, or a ``(vertices, faces)`` pair for a result with its own connectivity)."""
+    input's faces, or a ``(vertices, faces)`` pair; see :func:`mesh_metrics` for one with
+    other faces)."""
     ref = vertices if clean is None else np.asarray(clean, np.float64)
     rows = []
     if clean is not None:
@@ -111,6 +111,9 @@ def compare_meshes(vertices: FloatArray, faces: np.ndarray, results: dict[str, F
         out_v, out_f = out if isinstance(out, tuple) else (out, None)
         rows.append(dict(method=label, seconds=float("nan"),
                          **mesh_metrics(np.asarray(out_v, np.float64), ref, faces, out_faces=out_f)))
+        if rows[-1]["vertex_rms"] is None:
+            log.info("%s: other connectivity than the input: no per-vertex distance, normals against the "
+                     "closest face", label)
     for r in rows:
         for k, v in r.items():
             if isinstance(v, float) and not np.isfinite(v):

@@ -11,6 +11,7 @@ from __future__ import annotations
 import contextlib
 import csv
 import logging
+import math
 import os
 import tempfile
 from pathlib import Path
@@ -436,7 +437,7 @@ def _read_obj(path: Path):
             if line.startswith("v "):
                 xyz = line.split()[1:4]
                 try:
-                    ok = len(xyz) == 3 and all(np.isfinite(float(t)) for t in xyz)
+                    ok = len(xyz) == 3 and all(math.isfinite(float(t)) for t in xyz)
                 except ValueError:
                     ok = False
                 if not ok:

@@ -62,12 +62,18 @@ def point_to_surface(points: ArrayLike, vertices: ArrayLike, faces: ArrayLike) -
 
     Uses Open3D's ``RaycastingScene.compute_distance`` (exact closest-point queries).
     """
-    o3d = require("open3d", "point-to-surface distances")
+    o3d, scene = _scene(vertices, faces, "point-to-surface distances")
+    q = o3d.core.Tensor(np.asarray(points, np.float32))
+    return scene.compute_distance(q).numpy().astype(np.float64)
+
+
+def _scene(vertices: ArrayLike, faces: ArrayLike, what: str):
+    """Open3D and a ``RaycastingScene`` of the triangle mesh (float32) for closest-point queries."""
+    o3d = require("open3d", what)
     scene = o3d.t.geometry.RaycastingScene()
     scene.add_triangles(o3d.core.Tensor(np.asarray(vertices, np.float32)),
                         o3d.core.Tensor(np.asarray(faces, np.uint32)))
-    q = o3d.core.Tensor(np.asarray(points, np.float32))
-    return scene.compute_distance(q).numpy().astype(np.float64)
+    return o3d, scene
 
 
 class SurfaceDistance(NamedTuple):
@@ -103,10 +109,7 @@ def normal_angle_errors(vertices: ArrayLike, reference: ArrayLike, faces: ArrayL
 def closest_faces(points: ArrayLike, vertices: ArrayLike, faces: ArrayLike) -> np.ndarray:
     """(k,) index of the face of a triangle mesh closest to each point (Open3D's
     ``RaycastingScene.compute_closest_points``, float32)."""
-    o3d = require("open3d", "closest-face queries")
-    scene = o3d.t.geometry.RaycastingScene()
-    scene.add_triangles(o3d.core.Tensor(np.asarray(vertices, np.float32)),
-                        o3d.core.Tensor(np.asarray(faces, np.uint32)))
+    o3d, scene = _scene(vertices, faces, "closest-face queries")
     hit = scene.compute_closest_points(o3d.core.Tensor(np.asarray(points, np.float32)))
     return hit["primitive_ids"].numpy().astype(np.int64)
 

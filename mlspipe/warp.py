@@ -783,9 +783,13 @@ class ImageWarper:
             if fixed:
                 return BackwardMap(None, None, count, flipped, fixed=(ma, mb))
             return BackwardMap(ma, mb, count, flipped)
-        # swap: the MLS map from q to p, at the output nodes
-        check_handles(q, self.source, segments=t if t is not None else None,
-                      target_segments=self.segments if len(self.segments) else None, method=self.method)
+        # swap: the MLS map from q to p, at the output nodes; the targets are its handles
+        try:
+            check_handles(q, self.source, segments=t if t is not None else None,
+                          target_segments=self.segments if len(self.segments) else None, method=self.method)
+        except ValueError as exc:
+            raise ValueError("target: inverse='swap' needs targets that can serve as the handles of the reverse "
+                             f"map: {str(exc).replace('source', 'target')}") from None
         g = _deform.deform(self.nodes, q, self.source, method=self.method, alpha=self.alpha,
                            p_segments=t, q_segments=self.segments if len(self.segments) else None)
         g = g.reshape(self.y.size, self.x.size, 2)

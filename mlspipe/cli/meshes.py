@@ -264,8 +264,6 @@ def _label_path(spec: str) -> tuple[str, str]:
 
 
 def run_compare(args) -> int:
-    import numpy as np
-
     from ..compare import compare_meshes, write_table
     from ..io import InputError, read_mesh
     from ..render import plot_compare
@@ -289,11 +287,7 @@ def run_compare(args) -> int:
         m = read_mesh(path)
         if not len(m.faces):
             raise InputError(path, "has no faces: the comparison needs a triangle mesh")
-        same = m.vertices.shape == inp.vertices.shape and np.array_equal(m.faces, inp.faces)
-        if not same:
-            log.info("%s: other connectivity than %s: no per-vertex distance, normals against the closest face",
-                     path, args.input)
-        results[label] = m.vertices if same else (m.vertices, m.faces)
+        results[label] = (m.vertices, m.faces)
     filters = [f.strip() for f in args.meshlab.split(",") if f.strip()]
     with Timer(f"comparison of {len(filters)} PyMeshLab filters and {len(results)} result(s)"):
         rows = compare_meshes(inp.vertices, inp.faces, results, clean=None if clean is None else clean.vertices,

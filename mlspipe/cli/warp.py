@@ -135,9 +135,8 @@ def _warp_one(image, handles, args, method: str, path_handles: str):
         try:
             bmap = warper.map(handles.target, target_segments=handles.target_segments)
         except ValueError as exc:
-            if args.inverse == "swap":  # the targets act as the source handles of the reverse map
-                raise InputError(path_handles, "--inverse swap needs targets that can serve as the handles of "
-                                 f"the reverse map: {str(exc).replace('source', 'target')}") from None
+            if args.inverse == "swap":  # the targets are the reverse map's handles (named so by the warper)
+                raise InputError(path_handles, str(exc)) from None
             raise InputError(path_handles, f"the deformed grid cannot be inverted ({exc})") from None
         out = remap(image, bmap, interpolation=args.interpolation, border=args.border, fill=args.fill)
     covered = bmap.covered

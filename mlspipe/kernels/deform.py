@@ -424,7 +424,8 @@ def _segment_dist2(vx, vy, ax, ay, ex, ey):
 def _segment_frame(vx, vy, P, n_pts, Pf):
     """Write to Pf the control points in the frame of the segment handle nearest to v
     (origin at its start a, x axis along b - a, its end set to exactly (|b - a|, 0));
-    return v in that frame. Every coefficient is invariant under this rigid motion."""
+    return v in that frame and its squared distance to that segment. Every coefficient is
+    invariant under this rigid motion."""
     K = P.shape[0]
     best = np.inf
     kb = n_pts
@@ -453,7 +454,7 @@ def _segment_frame(vx, vy, P, n_pts, Pf):
     Pf[kb + 1, 1] = 0.0
     X = vx - ax
     Y = vy - ay
-    return X * cx + Y * cy, Y * cx - X * cy
+    return X * cx + Y * cy, Y * cx - X * cy, best
 
 
 @numba.njit(cache=True, error_model="numpy")
@@ -505,16 +506,11 @@ def _scalar_column(vx, vy, P, n_pts, alpha, method, omega, u, a, cc, CR, CI, OM,
         fx, fy, r2 = _point_frame(vx, vy, P, n_pts, Pf)
         if P.shape[0] > n_pts:
             Ps = np.empty_like(P)
-            gx, gy = _segment_frame(vx, vy, P, n_pts, Ps)
-            best = np.inf
-            for ka in range(n_pts, P.shape[0], 2):
-                ax = P[ka, 0]
-                ay = P[ka, 1]
-                best = min(best, _segment_dist2(vx, vy, ax, ay, P[ka + 1, 0] - ax, P[ka + 1, 1] - ay))
-            if best <= r2:  # a segment is the nearest control: its frame
+            gx, gy, g2 = _segment_frame(vx, vy, P, n_pts, Ps)
+            if g2 <= r2:  # a segment is the nearest control: its frame
                 fx, fy, Pf = gx, gy, Ps
         return _scalar_column_at(fx, fy, Pf, n_pts, alpha, method, omega, u, a, cc, CR, CI, OM, DN, j, jo, True)
-    fx, fy = _segment_frame(vx, vy, P, n_pts, Pf)
+    fx, fy, _ = _segment_frame(vx, vy, P, n_pts, Pf)
     return _scalar_column_at(fx, fy, Pf, n_pts, alpha, method, omega, u, a, cc, CR, CI, OM, DN, j, jo, True)
 
 
