@@ -88,8 +88,25 @@ def test_exact_inverse_inverts_the_forward_map(handles16, method, grid):
     g = np.stack([bmap.map_x[regular], bmap.map_y[regular]], axis=1).astype(np.float64)
     err = np.hypot(*(deform(g, p, q, method=method) - np.stack([xx, yy], 1)).T)
     assert np.median(err) <= 0.05
-    # and g is where the forward map sends the grid nodes: f(node) lands on the deformed grid
+    # and g inverts the piecewise-linear interpolant of f at the grid nodes exactly (up to the
+    # float32 maps): cells split along the (i, j)-(i+1, j+1) diagonal, f at the nodes from deform
     assert np.isfinite(bmap.map_x).all() and np.isfinite(bmap.map_y).all()
+    np.testing.assert_allclose(_piecewise_linear(warper, p, q, method, g), np.stack([xx, yy], 1), atol=2e-3)
+
+
+def _piecewise_linear(warper, p, q, method, pts):
+    """Brute force: the piecewise-linear interpolant of f on the warper's triangulated grid, at pts."""
+    x, y, s = warper.x, warper.y, warper.step
+    X, Y = np.meshgrid(x, y)
+    F = deform(np.stack([X.ravel(), Y.ravel()], 1), p, q, method=method).reshape(y.size, x.size, 2)
+    i = np.clip(((pts[:, 0] - x[0]) // s).astype(int), 0, x.size - 2)
+    j = np.clip(((pts[:, 1] - y[0]) // s).astype(int), 0, y.size - 2)
+    u = (pts[:, 0] - x[i]) / s
+    v = (pts[:, 1] - y[j]) / s
+    f00, f10, f11, f01 = F[j, i], F[j, i + 1], F[j + 1, i + 1], F[j + 1, i]
+    lower = (u >= v)[:, None]  # triangle (00, 10, 11), else (00, 11, 01)
+    return np.where(lower, (1 - u)[:, None] * f00 + (u - v)[:, None] * f10 + v[:, None] * f11,
+                    (1 - v)[:, None] * f00 + (v - u)[:, None] * f01 + u[:, None] * f11)
 
 
 def test_swap_is_the_reverse_mls_map(handles16):
@@ -393,14 +410,29 @@ def test_warper_argument_errors(image, handles16):
         warper.warp(image[:10], q)
 
 
-def test_segments_warp(image):
+@pytest.mark.parametrize("method", ["affine", "similarity", "rigid"])
+def test_segments_warp(image, method):
+    """Segment handles through the warper: the exact map inverts f, the swap map is f from T to S."""
     S = np.array([[[40.0, 40.0], [200.0, 50.0]], [[60.0, 150.0], [190.0, 140.0]]])
     T = S + [[[0, 0], [0, 20.0]], [[0, 0], [0, -15.0]]]
-    for method in ("affine", "similarity", "rigid"):
-        for inverse in ("exact", "swap"):
-            out = warp_image(image, None, None, segments=S, target_segments=T, method=method, inverse=inverse)
-            assert out.shape == image.shape
-    ident = warp_image(image, None, None, segments=S, target_segments=S, method="rigid")
+    h, w = image.shape[:2]
+    none = np.empty((0, 2))
+    exact = ImageWarper((h, w), None, segments=S, method=method).map(None, target_segments=T)
+    regular = exact.regular
+    assert regular.mean() > 0.8
+    yy, xx = np.nonzero(regular)
+    g = np.stack([exact.map_x[regular], exact.map_y[regular]], 1).astype(np.float64)
+    f = deform(g, none, none, method=method, p_segments=S, q_segments=T)
+    assert np.median(np.hypot(*(f - np.stack([xx, yy], 1)).T)) <= 0.05
+    swap = ImageWarper((h, w), None, segments=S, method=method, inverse="swap").map(None, target_segments=T)
+    pix = np.stack([xx[::53], yy[::53]], 1).astype(np.float64)
+    ref = deform(pix, none, none, method=method, p_segments=T, q_segments=S)
+    got = np.stack([swap.map_x[yy[::53], xx[::53]], swap.map_y[yy[::53], xx[::53]]], 1)
+    np.testing.assert_allclose(got, ref, atol=1e-3)  # float32 maps
+    for inverse in ("exact", "swap"):
+        out = warp_image(image, None, None, segments=S, target_segments=T, method=method, inverse=inverse)
+        assert out.shape == image.shape and not np.array_equal(out, image)
+    ident = warp_image(image, None, None, segments=S, target_segments=S, method=method)
     assert np.array_equal(ident, image)
 
 
