@@ -90,13 +90,35 @@ def run_meshlab(name: str, vertices: FloatArray, faces: np.ndarray, *, filter_sc
     raise ValueError(f"unknown PyMeshLab method {name!r} (known: {', '.join(MESHLAB_METHODS)})")
 
 
-def compare_meshes(vertices: FloatArray, faces: np.ndarray, results: dict[str, FloatArray], *,
-                   clean: FloatArray | None = None, filters=MESHLAB_METHODS, filter_scale: float = 4.0) -> list[dict]:
+def compare_meshes(vertices, faces: np.ndarray | None = None, results: dict | None = None, *,
+                   clean=None, filters=MESHLAB_METHODS, filter_scale: float = 4.0) -> list[dict]:
     """Rows of the comparison table: the input (when there is a clean mesh), each PyMeshLab
-    filter in ``filters`` (timed), and each of ``results`` (label -> vertices with the
-    input's faces, or a ``(vertices, faces)`` pair; see :func:`mesh_metrics` for one with
-    other faces)."""
+    filter in ``filters`` (timed), and each of ``results``.
+
+    Parameters
+    ----------
+    vertices : (n, 3) array_like, or a mesh object
+        The input; with ``faces`` None any mesh :func:`mlspipe.meshes.as_arrays` takes
+        (``open3d.geometry.TriangleMesh``, ``pymeshlab.Mesh``, TriMesh, ``(V, F)``).
+    faces : (m, 3) array_like, optional
+        The input's faces, when ``vertices`` is an array.
+    results : dict, optional
+        Label -> vertices with the input's faces, a ``(vertices, faces)`` pair, or a mesh
+        object; one with other faces than the input gets no per-vertex distance
+        (:func:`mesh_metrics`).
+    clean : (n, 3) array_like or mesh object, optional
+        The noise-free mesh (same faces as the input): the reference of every row. Without
+        it the input is the reference.
+    """
+    from .meshes import _vertices_faces, as_arrays
+
+    vertices, faces = _vertices_faces(vertices, faces)
+    if clean is not None and not isinstance(clean, (np.ndarray, list)):
+        clean = as_arrays(clean).vertices
     ref = vertices if clean is None else np.asarray(clean, np.float64)
+    if ref.shape != vertices.shape:
+        raise ValueError(f"clean: {ref.shape[0]} vertices, the input has {vertices.shape[0]}")
+    results = {} if results is None else results
     rows = []
     if clean is not None:
         rows.append(dict(method="input (noisy)", seconds=0.0, **mesh_metrics(vertices, ref, faces)))
@@ -108,7 +130,10 @@ def compare_meshes(vertices: FloatArray, faces: np.ndarray, results: dict[str, F
         rows.append(dict(method=label, seconds=dt, **mesh_metrics(out, ref, faces)))
         log.info("%s: %.2f s", label, dt)
     for label, out in results.items():
-        out_v, out_f = out if isinstance(out, tuple) else (out, None)
+        if isinstance(out, (np.ndarray, list)):
+            out_v, out_f = out, None
+        else:  # (vertices, faces), TriMesh, Open3D or PyMeshLab
+            out_v, out_f = as_arrays(out)[:2]
         rows.append(dict(method=label, seconds=float("nan"),
                          **mesh_metrics(np.asarray(out_v, np.float64), ref, faces, out_faces=out_f)))
         if rows[-1]["vertex_rms"] is None:

@@ -157,6 +157,22 @@ def like(mesh: Any, vertices: FloatArray, normals: FloatArray | None = None):
 
 # --- mesh quantities ----------------------------------------------------------------------
 
+def _is_mesh_object(obj: Any) -> bool:
+    """An Open3D, PyMeshLab or TriMesh mesh (not arrays or tuples, which stay arrays)."""
+    return isinstance(obj, TriMesh) or type(obj).__module__.startswith(("open3d", "pymeshlab"))
+
+
+def _vertices_faces(vertices: Any, faces: Any) -> tuple[FloatArray, np.ndarray]:
+    """``(vertices, faces)`` as arrays; with ``faces`` None, ``vertices`` is any mesh that
+    :func:`as_arrays` takes."""
+    if faces is None:
+        if isinstance(vertices, np.ndarray) or isinstance(vertices, list):
+            raise ValueError("faces: required when vertices is an array (or pass a mesh object alone)")
+        m = as_arrays(vertices)
+        return m.vertices, m.faces
+    return np.asarray(vertices, np.float64), np.asarray(faces, np.int64).reshape(-1, 3)
+
+
 def _sorted_unique(keys: np.ndarray) -> np.ndarray:
     """``np.unique`` of int64 keys by a sort and a mask (numpy 2.4's own took 1.65 s for
     2.7M keys here, this 0.04 s)."""
@@ -164,13 +180,14 @@ def _sorted_unique(keys: np.ndarray) -> np.ndarray:
     return keys[np.r_[True, keys[1:] != keys[:-1]]] if keys.size else keys
 
 
-def mean_edge_length(vertices: ArrayLike, faces: ArrayLike) -> float:
+def mean_edge_length(vertices: ArrayLike, faces: ArrayLike | None = None) -> float:
     """Mean length of the mesh's edges (each undirected edge counted once).
 
-    Raises ``ValueError`` for a mesh without faces or with only degenerate edges.
+    ``vertices`` (n, 3) and ``faces`` (m, 3), or a mesh object alone (Open3D, PyMeshLab,
+    TriMesh, ``(V, F)``). Raises ``ValueError`` for a mesh without faces or with only
+    degenerate edges.
     """
-    v = np.asarray(vertices, np.float64)
-    f = np.asarray(faces, np.int64).reshape(-1, 3)
+    v, f = _vertices_faces(vertices, faces)
     if f.size == 0:
         raise ValueError("the mesh has no faces, so no edge length to derive a scale from; give sigma")
     # each undirected edge once, as one int64 key lo * n + hi: 50x faster on 1M faces than
@@ -184,17 +201,16 @@ def mean_edge_length(vertices: ArrayLike, faces: ArrayLike) -> float:
     return length
 
 
-def mesh_scale(vertices: ArrayLike, faces: ArrayLike, *, relax_steps: int = 3) -> float:
+def mesh_scale(vertices: ArrayLike, faces: ArrayLike | None = None, *, relax_steps: int = 3) -> float:
     """Mean edge length, robust to vertex noise: measured after ``relax_steps`` steps of
     uniform 1-ring averaging of the positions.
 
     Noise lengthens edges (by about 6 noise variances in the squared length: on the
     bunny with 0.5%-diagonal noise the raw mean edge is 2.0x the clean one); three
     averaging steps bring it back within 1-2% of the clean mean edge, and change a
-    clean mesh's by 2%.
+    clean mesh's by 2%. Arrays or a mesh object alone, as :func:`mean_edge_length`.
     """
-    v = np.asarray(vertices, np.float64)
-    f = np.asarray(faces, np.int64).reshape(-1, 3)
+    v, f = _vertices_faces(vertices, faces)
     if f.size == 0:
         return mean_edge_length(v, f)
     a = _adjacency(len(v), f)
@@ -219,8 +235,15 @@ def _scale_if_any(v: FloatArray, f: np.ndarray) -> float | None:
     return None
 
 
-def vertex_normals(vertices: ArrayLike, faces: ArrayLike) -> tuple[FloatArray, np.ndarray]:
+def vertex_normals(vertices: ArrayLike, faces: ArrayLike | None = None) -> tuple[FloatArray, np.ndarray]:
     """Area-weighted unit vertex normals from the faces.
+
+    Parameters
+    ----------
+    vertices : (n, 3) array_like, or a mesh object
+        With ``faces`` None, any mesh :func:`as_arrays` takes (Open3D, PyMeshLab,
+        TriMesh, ``(V, F)``); its own normals are not used.
+    faces : (m, 3) array_like, optional
 
     Returns
     -------
@@ -229,8 +252,9 @@ def vertex_normals(vertices: ArrayLike, faces: ArrayLike) -> tuple[FloatArray, n
     valid : (n,) bool ndarray
         Where the normal is defined.
     """
-    v = np.ascontiguousarray(vertices, np.float64)
-    f = np.ascontiguousarray(np.asarray(faces, np.int64).reshape(-1, 3))
+    v, f = _vertices_faces(vertices, faces)
+    v = np.ascontiguousarray(v)
+    f = np.ascontiguousarray(f)
     if f.size and (f.min() < 0 or f.max() >= len(v)):
         raise ValueError(f"faces must index the {len(v)} vertices, got indices {f.min()}..{f.max()}")
     n = np.zeros((len(v), 3))
@@ -691,24 +715,41 @@ def smooth(mesh: Any, *, sigma: float | None = None, iterations: int | None = No
 
 # --- noise and generated meshes -------------------------------------------------------------
 
-def add_noise(vertices: ArrayLike, level: float, *, seed: int = 0, relative: bool = True) -> FloatArray:
+def add_noise(vertices: Any, level: float, *, seed: int = 0, relative: bool = True):
     """Vertices plus i.i.d. Gaussian noise on each axis.
 
     Parameters
     ----------
+    vertices : (n, 3) array_like, or a mesh object
+        Positions, or an ``open3d.geometry.TriangleMesh``, ``pymeshlab.Mesh`` or
+        :class:`~mlspipe.io.TriMesh`, which is not modified.
     level : float
         Standard deviation per axis; a fraction of the bounding-box diagonal if
         ``relative`` (default), else absolute.
     seed : int
         Seed of ``numpy.random.default_rng``.
+
+    Returns
+    -------
+    (n, 3) float64 ndarray for positions; for a mesh object, a mesh of the same kind with
+    the noisy positions and the same faces (its vertex normals, if it had any, are those
+    of the noisy faces).
     """
     from .metrics import bbox_diagonal
 
-    v = np.asarray(vertices, np.float64)
+    arr = as_arrays(vertices) if _is_mesh_object(vertices) else None
+    v = arr.vertices if arr is not None else np.asarray(vertices, np.float64)
     if not (np.isfinite(level) and level >= 0):
-        raise ValueError(f"noise level must be >= 0, got {level!r}")
+        raise ValueError(f"level: the noise level must be >= 0, got {level!r}")
     std = level * bbox_diagonal(v) if relative else level
-    return v + std * np.random.default_rng(seed).standard_normal(v.shape)
+    noisy = v + std * np.random.default_rng(seed).standard_normal(v.shape)
+    if arr is None:
+        return noisy
+    normals = None
+    if arr.normals is not None:  # the old normals would describe the clean surface
+        normals, ok = vertex_normals(noisy, arr.faces)
+        normals[~ok] = arr.normals[~ok]
+    return like(vertices, noisy, normals)
 
 
 def _sphere(resolution: int):

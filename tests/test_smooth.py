@@ -398,6 +398,51 @@ def test_open3d_and_pymeshlab_round_trips():
         smooth("not a mesh")
 
 
+def test_mesh_quantities_noise_and_comparison_take_open3d_and_pymeshlab_meshes():
+    """Not only smooth: the scale, normals, noise and comparison helpers take the mesh objects
+    too (the same numbers as on the arrays), and add_noise returns the same kind."""
+    import open3d as o3d
+    import pymeshlab as ml
+
+    from mlspipe.compare import compare_meshes
+
+    clean = make_primitive("sphere", resolution=16)
+    v, f = clean.vertices, clean.faces
+    o3m = o3d.geometry.TriangleMesh(o3d.utility.Vector3dVector(v), o3d.utility.Vector3iVector(f.astype(np.int32)))
+    pmm = ml.Mesh(vertex_matrix=v, face_matrix=f.astype(np.int32))
+    want_normals, want_valid = vertex_normals(v, f)
+    for mesh in (o3m, pmm, (v, f)):
+        assert mean_edge_length(mesh) == mean_edge_length(v, f)
+        assert mesh_scale(mesh) == mesh_scale(v, f)
+        n, valid = vertex_normals(mesh)
+        np.testing.assert_array_equal(n, want_normals)
+        np.testing.assert_array_equal(valid, want_valid)
+    with pytest.raises(ValueError, match="faces: required"):
+        mean_edge_length(v)
+
+    want = add_noise(v, 0.01, seed=3)
+    o3_noisy = add_noise(o3m, 0.01, seed=3)
+    assert isinstance(o3_noisy, o3d.geometry.TriangleMesh)
+    np.testing.assert_array_equal(np.asarray(o3_noisy.vertices), want)
+    np.testing.assert_array_equal(np.asarray(o3_noisy.triangles), f)
+    np.testing.assert_array_equal(np.asarray(o3m.vertices), v)  # input untouched
+    pm_noisy = add_noise(pmm, 0.01, seed=3)
+    assert isinstance(pm_noisy, ml.Mesh)
+    np.testing.assert_array_equal(pm_noisy.vertex_matrix(), want)
+    np.testing.assert_array_equal(pmm.vertex_matrix(), v)
+    # an Open3D mesh with vertex normals gets those of the noisy surface, not the clean ones
+    o3m.compute_vertex_normals()
+    with_normals = add_noise(o3m, 0.01, seed=3)
+    np.testing.assert_allclose(np.asarray(with_normals.vertex_normals), vertex_normals(want, f)[0], atol=1e-12)
+
+    rows = compare_meshes(v + 0.0, f, {"noisy": want}, clean=v, filters=())
+    rows_o = compare_meshes(o3m, results={"noisy": o3_noisy}, clean=pmm, filters=())
+    assert [r["method"] for r in rows_o] == ["input (noisy)", "noisy"]
+    for a, b in zip(rows, rows_o):
+        assert a == b
+    assert rows_o[1]["vertex_rms"] > 0 and rows_o[0]["vertex_rms"] == 0
+
+
 # --- the command ---------------------------------------------------------------------------
 
 @pytest.fixture
