@@ -303,7 +303,8 @@ class TriMesh(NamedTuple):
     faces : (m, 3) int64 ndarray
         Vertex indices; ``m`` may be 0 (a point cloud).
     normals : (n, 3) float64 ndarray or None
-        Per-vertex unit normals from the file, None if it has none.
+        Per-vertex unit normals from the file, None if it has none; zero rows where the
+        file stores a zero normal (no normal at that vertex).
     """
 
     vertices: FloatArray
@@ -322,8 +323,13 @@ def read_mesh(path: PathType) -> TriMesh:
     Raises
     ------
     InputError
-        Missing file, unknown format, no vertices, faces out of range, non-finite
-        values, or zero-length stored normals.
+        Missing file, unknown format, no vertices, faces out of range, or non-finite
+        values (coordinates or stored normals).
+
+    Notes
+    -----
+    A stored normal of zero length means "no normal at this vertex": its row stays zero
+    (with a warning); a file whose normals are all zero is read as one without normals.
     """
     path = Path(path)
     _check_exists(path)
@@ -356,11 +362,17 @@ def read_mesh(path: PathType) -> TriMesh:
     normals = None
     if raw is not None:
         length = np.linalg.norm(raw, axis=1)
-        zero = np.flatnonzero(~(length > 0) | ~np.isfinite(length))
-        if zero.size:
-            raise InputError(path, f"{zero.size} stored vertex normal(s) are zero or non-finite "
-                                   f"(first at vertex {zero[0]})")
-        normals = raw / length[:, None]
+        bad = np.flatnonzero(~np.isfinite(length))
+        if bad.size:
+            raise InputError(path, f"{bad.size} stored vertex normal(s) are non-finite (first at vertex {bad[0]})")
+        zero = length == 0
+        if zero.all():
+            log.warning("%s: every stored vertex normal is zero: read as a mesh without normals", path)
+        else:
+            if zero.any():
+                log.warning("%s: %d stored vertex normal(s) are zero (first at vertex %d): those vertices have "
+                            "no normal", path, int(zero.sum()), int(np.flatnonzero(zero)[0]))
+            normals = raw / np.where(zero, 1.0, length)[:, None]
     return TriMesh(vertices, faces, normals)
 
 

@@ -72,7 +72,8 @@ class SmoothResult(NamedTuple):
         Smoothed positions (same order as the input).
     normals : (n, 3) float64 ndarray
         Unit normals of the smoothed mesh (area-weighted from the faces; the
-        normals that defined f where the mesh has no faces).
+        normals that defined f where the mesh has no faces); zero rows at vertices
+        that have none (unreferenced, only on zero-area faces, no stored normal).
     info : dict
         Parameters used and counts: ``sigma``, ``iterations``, ``normals``,
         ``mean_edge``, ``undefined`` (vertices that stayed put because no sample
@@ -436,6 +437,24 @@ def _relax_tangentially(vertices, faces, movable, *, rounds, weight, reproject):
     return out
 
 
+def _file_normals(normals: ArrayLike, v: FloatArray, f: np.ndarray) -> tuple[FloatArray, np.ndarray]:
+    """The mesh's own normals, renormalised, and where they are defined. A zero or
+    non-finite row is no normal: the vertex takes its area-weighted face normal if it has
+    one, else the row is zero and ``valid`` False."""
+    nrm = np.array(normals, np.float64)
+    length = np.linalg.norm(nrm, axis=1)
+    valid = np.isfinite(length) & (length > 0)
+    nrm[valid] /= length[valid, None]
+    nrm[~valid] = 0.0
+    if not valid.all() and f.size:
+        fn, fok = vertex_normals(v, f)
+        fill = ~valid & fok
+        nrm[fill] = fn[fill]
+        valid |= fill
+        log.info("%d vertices without a stored normal take their face normal", int(fill.sum()))
+    return nrm, valid
+
+
 def _smooth_rimls(v, f, normals, *, sigma, iterations, normal_mode, cutoff, progress, tangential,
                   bias_correction, **options) -> SmoothResult:
     """The RIMLS recipe of :func:`smooth_arrays`: the mesh's own normals (the file's, else
@@ -450,9 +469,7 @@ def _smooth_rimls(v, f, normals, *, sigma, iterations, normal_mode, cutoff, prog
     if mode == "file":
         if normals is None:
             raise ValueError("normals 'file' asked for, but the mesh has no vertex normals")
-        nrm = np.array(normals, np.float64)
-        length = np.linalg.norm(nrm, axis=1)
-        valid = np.isfinite(length) & (length > 0)
+        nrm, valid = _file_normals(normals, v, f)
     else:
         if not f.size:
             raise ValueError("normals 'faces' need faces; this mesh has none (give normals)")
@@ -491,9 +508,9 @@ def _smooth_rimls(v, f, normals, *, sigma, iterations, normal_mode, cutoff, prog
                 converged=int(last.converged.sum()))
     if info["undefined"]:
         log.info("%d vertices had no sample within reach and stayed where they were", info["undefined"])
-    out_n, ok = vertex_normals(out, f) if f.size else (nrm / np.where(valid, length, 1.0)[:, None], valid)
+    out_n, ok = vertex_normals(out, f) if f.size else (nrm.copy(), valid)
     if not ok.all():
-        out_n[~ok] = (0.0, 0.0, 1.0)
+        out_n[~ok] = 0.0  # no normal (zero rows), not a made-up one
     return SmoothResult(out, out_n, info)
 
 
@@ -589,10 +606,7 @@ def smooth_arrays(vertices: ArrayLike, faces: ArrayLike, normals: ArrayLike | No
     if mode == "file":
         if not has_file:
             raise ValueError("normals 'file' asked for, but the mesh has no vertex normals")
-        nrm = np.array(normals, np.float64)
-        length = np.linalg.norm(nrm, axis=1)
-        valid = np.isfinite(length) & (length > 0)
-        nrm[valid] /= length[valid, None]
+        nrm, valid = _file_normals(normals, v, f)
     else:
         nrm, valid = vertex_normals(v, f)
         if mode in ("smoothed", "refined"):
@@ -655,7 +669,7 @@ def smooth_arrays(vertices: ArrayLike, faces: ArrayLike, normals: ArrayLike | No
                  info["without_normal"])
     out_n, ok = vertex_normals(out, f)
     if not ok.all():
-        out_n[~ok] = nrm[~ok] if np.all(np.linalg.norm(nrm[~ok], axis=1) > 0) else np.array([0.0, 0.0, 1.0])
+        out_n[~ok] = nrm[~ok]  # the normal that defined f there, or a zero row: none (not made up)
     return SmoothResult(out, out_n, info)
 
 

@@ -177,13 +177,26 @@ def test_noff_normals_are_renormalised_and_order_kept(tmp_path):
     ("OFF\n3 1 0\n0 0 0\n1 x 0\n0 1 0\n3 0 1 2\n", "line 4: not a number"),
     ("OFF\n3 1 0\n0 0 0\n1 0 0\n0 1 0\n2 0 1\n", "a face needs a count >= 3"),
     ("PLY\n", "not an OFF file"),
-    ("NOFF\n1 0 0\n0 0 0 0 0 0\n", "zero or non-finite"),
+    ("NOFF\n1 0 0\n0 0 0 nan 0 1\n", "non-finite"),
 ])
 def test_malformed_off(tmp_path, text, message):
     path = write(tmp_path / "bad.off", text)
     with pytest.raises(InputError, match=message) as err:
         read_mesh(path)
     assert str(err.value).startswith(str(path))
+
+
+def test_zero_stored_normals_mean_no_normal(tmp_path, caplog):
+    """A zero normal is read as "no normal at this vertex" (zero row, a warning naming the
+    file), not refused; all zero is a file without normals."""
+    text = "NOFF\n4 1 0\n0 0 0 0 0 3\n1 0 0 0 0 0\n0 1 0 0 0 2\n5 5 5 0 0 0\n3 0 1 2\n"
+    path = write(tmp_path / "z.off", text)
+    with caplog.at_level("WARNING", logger="mlspipe.io"):
+        m = read_mesh(path)
+    np.testing.assert_array_equal(m.normals, [[0, 0, 1], [0, 0, 0], [0, 0, 1], [0, 0, 0]])
+    assert f"{path}: 2 stored vertex normal(s) are zero (first at vertex 1)" in caplog.text
+    none = read_mesh(write(tmp_path / "n.off", "NOFF\n3 1 0\n0 0 0 0 0 0\n1 0 0 0 0 0\n0 1 0 0 0 0\n3 0 1 2\n"))
+    assert none.normals is None
 
 
 def test_truncated_ply_is_detected(tmp_path):

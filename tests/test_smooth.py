@@ -246,6 +246,38 @@ def test_isolated_mesh_vertex_is_not_moved():
     np.testing.assert_array_equal(res.vertices[-1], v[-1])
     assert res.info["without_normal"] == 1
     assert np.isfinite(res.vertices).all() and np.isfinite(res.normals).all()
+    np.testing.assert_array_equal(res.normals[-1], 0.0)  # no normal, not a made-up one
+
+
+@pytest.mark.parametrize("method", ["imls", "rimls"])
+def test_a_vertex_without_a_stored_normal_takes_its_face_normal(tmp_path, method):
+    """A zero row in the file's normals is no normal there: the vertex takes its face normal
+    (the rest of f still from the file), and an unreferenced vertex is written back with a
+    zero normal, which reads back as none."""
+    sphere = make_primitive("sphere", resolution=16)
+    v = np.vstack([add_noise(sphere.vertices, 0.01, seed=3), [[3.0, 3.0, 3.0]]])
+    f = sphere.faces
+    face_n, _ = vertex_normals(v, f)
+    stored = np.vstack([sphere.normals * 2.0, [[0.0, 0.0, 0.0]]])
+    stored[5] = 0.0
+    filled = stored / np.maximum(np.linalg.norm(stored, axis=1), 1e-300)[:, None]
+    filled[5] = face_n[5]
+    kw = dict(sigma=0.3, iterations=2, method=method)
+    got = smooth_arrays(v, f, stored, **kw)
+    want = smooth_arrays(v, f, np.vstack([filled[:-1], [[0.0, 0.0, 0.0]]]), **kw)
+    np.testing.assert_allclose(got.vertices, want.vertices, atol=1e-12)  # renormalised in another order
+    assert got.info["without_normal"] == 1  # only the unreferenced vertex
+    np.testing.assert_array_equal(got.vertices[-1], v[-1])
+    with_file = smooth_arrays(v, f, np.vstack([filled[:-1], [[0.0, 0.0, 0.0]]]), normal_mode="faces", **kw)
+    assert not np.array_equal(with_file.vertices, got.vertices)  # the file's normals do define f
+
+    src = tmp_path / "in.off"
+    write_mesh(src, v, f, stored)
+    out = tmp_path / "out.off"
+    run_cli("smooth", src, "-o", out, "--sigma", "0.3", "--iterations", "2", "--method", method)
+    back = read_mesh(out)
+    np.testing.assert_allclose(back.vertices, got.vertices, atol=1e-12)
+    np.testing.assert_array_equal(back.normals[-1], 0.0)
 
 
 def test_default_method_is_the_sphere_fit_only_in_the_automatic_mode():
@@ -494,7 +526,7 @@ def test_cli_smooth_auto_defaults(tmp_path):
 @pytest.mark.parametrize("content, needle", [
     ("OFF\n3 1 0\n0 0 0\n1 0 0\n", "truncated"),
     ("OFF\n3 1 0\n0 0 0\n1 0 0\n0 1 0\n3 0 1 7\n", "out of range"),
-    ("NOFF\n3 1 0\n0 0 0 0 0 0\n1 0 0 0 0 1\n0 1 0 0 0 1\n3 0 1 2\n", "zero or non-finite"),
+    ("NOFF\n3 1 0\n0 0 0 0 nan 0\n1 0 0 0 0 1\n0 1 0 0 0 1\n3 0 1 2\n", "non-finite"),
     ("hello\n", "not an OFF file"),
 ])
 def test_cli_smooth_bad_input(tmp_path, content, needle):
