@@ -41,6 +41,15 @@ def test_wrapper_refuses_a_filter_that_moved_nothing(noisy_sphere):
         meshlab_smoothing(noisy.vertices, noisy.faces, "laplacian", stepsmoothnum=0)
     with pytest.raises(ReferenceError, match="moved 0 of"):
         meshlab_smoothing(noisy.vertices, noisy.faces, "taubin", stepsmoothnum=0)
+    # a result that differs from the input only by single-precision rounding moved nothing
+    from mlspipe.reference import _checked
+
+    v = noisy.vertices + 100.0  # away from the origin, where float32 rounding is larger
+    with pytest.raises(ReferenceError, match="moved 0 of"):
+        _checked("a float32 round trip", v.astype(np.float32), v, 1)
+    nudged = v.copy()
+    nudged[7] += 1e-3  # 1e-3 of the sphere's radius: a real move
+    assert _checked("one vertex moved", nudged, v, 1) is not None
     # and it can be asked for more than moved
     with pytest.raises(ReferenceError, match="fewer than"):
         meshlab_smoothing(noisy.vertices, noisy.faces, "laplacian", min_moved=len(noisy.vertices) + 1)
