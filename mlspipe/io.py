@@ -541,6 +541,8 @@ def write_mesh(path: PathType, vertices: FloatArray, faces: np.ndarray, normals:
 
 #: Image file extensions :func:`read_image` and :func:`write_image` accept (through OpenCV).
 IMAGE_FORMATS = (".png", ".jpg", ".jpeg", ".bmp", ".tif", ".tiff", ".webp")
+#: Formats that hold only 8 bits per channel (OpenCV would saturate 16-bit values to 255).
+EIGHT_BIT_FORMATS = (".jpg", ".jpeg", ".bmp", ".webp")
 _HANDLE_KEYS = ("source", "target", "segments", "description", "comment")
 
 
@@ -573,6 +575,18 @@ def read_image(path: PathType) -> np.ndarray:
     return np.ascontiguousarray(image)
 
 
+def check_image_format(path: PathType, dtype=np.uint8) -> None:
+    """Refuse an image path whose format is unknown, or that cannot hold ``dtype``
+    (16-bit images need .png or .tif): checked before any work by the commands."""
+    path = Path(path)
+    suffix = path.suffix.lower()
+    if suffix not in IMAGE_FORMATS:
+        raise ValueError(f"{path}: unknown image format {path.suffix!r} (known: {', '.join(IMAGE_FORMATS)})")
+    if np.dtype(dtype) == np.uint16 and suffix in EIGHT_BIT_FORMATS:
+        raise ValueError(f"{path}: {path.suffix} holds 8 bits per channel and the image is 16-bit; "
+                         "write .png or .tif to keep it")
+
+
 def write_image(path: PathType, image: np.ndarray) -> None:
     """Write a grey, RGB or RGBA image (uint8 or uint16), atomically."""
     image = np.asarray(image)
@@ -581,8 +595,7 @@ def write_image(path: PathType, image: np.ndarray) -> None:
     if image.dtype not in (np.uint8, np.uint16):
         raise ValueError(f"image must be uint8 or uint16, got {image.dtype}")
     path = Path(path)
-    if path.suffix.lower() not in IMAGE_FORMATS:
-        raise ValueError(f"{path}: unknown image format {path.suffix!r} (known: {', '.join(IMAGE_FORMATS)})")
+    check_image_format(path, image.dtype)
     cv2 = require("cv2", "writing images")
     if image.ndim == 3 and image.shape[2] == 4 and path.suffix.lower() in (".jpg", ".jpeg", ".bmp"):
         log.warning("%s: %s keeps no alpha channel; the transparency is dropped (write .png or .tif to keep it)",

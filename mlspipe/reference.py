@@ -37,22 +37,19 @@ class ReferenceError(RuntimeError):
     """A PyMeshLab filter did not do what it was asked (for example, moved nothing)."""
 
 
-#: A point counts as moved when it moved farther than this fraction of the largest
-#: coordinate magnitude: above float32 rounding (6e-8), so that a filter that only stored
-#: the positions in single precision does not count as having moved them, and far below
-#: any smoothing step.
-MOVED_TOLERANCE = 1e-6
-
-
 def _checked(what: str, result, given: FloatArray, min_moved: int) -> FloatArray:
     """A filter's output positions, refused unless it returned one finite point per input
-    and moved at least ``min_moved`` of them (by more than :data:`MOVED_TOLERANCE`)."""
+    and moved at least ``min_moved`` of them. A point that came back equal to its input, or
+    to its input rounded to single precision (a filter that only stored the positions as
+    float32), did not move; any other change counts, however far the mesh is from the
+    origin."""
     out = np.array(result, dtype=np.float64)
     if out.shape != given.shape:
         raise ReferenceError(f"{what} returned {out.shape[0]} points for {given.shape[0]}")
-    tol = MOVED_TOLERANCE * float(np.abs(given).max()) if given.size else 0.0
-    with np.errstate(invalid="ignore"):
-        moved = int(np.count_nonzero(~(np.abs(out - given).max(axis=1) <= tol))) if given.size else 0
+    with np.errstate(over="ignore"):
+        rounded = given.astype(np.float32).astype(np.float64)
+    still = np.all(out == given, axis=1) | np.all(out == rounded, axis=1)
+    moved = int(np.count_nonzero(~still))
     if moved < min_moved:
         raise ReferenceError(f"{what} moved {moved} of {given.shape[0]} points "
                              f"(fewer than {min_moved}): its result is not a reference")

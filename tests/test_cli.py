@@ -95,6 +95,39 @@ def test_bad_input_gives_one_line_and_no_output(tmp_path, args, message):
     assert after == before          # no output, no temporary file, inputs untouched
 
 
+@pytest.mark.parametrize("args, message", [
+    (["smooth", "{d}/s.off", "-o", "{d}/s.off", "--sigma", "0.2"], "-o {d}/s.off: is the input {d}/s.off"),
+    (["smooth", "{d}/s.off", "-o", "{d}/sub/../s.off", "--sigma", "0.2"], "is the input"),
+    (["smooth", "{d}/s.off", "-o", "{d}/o.off", "--info", "{d}/afile/i.json", "--sigma", "0.2"],
+     "--info {d}/afile/i.json: {d}/afile is not a directory"),
+    (["smooth", "{d}/s.off", "-o", "{d}/o.off", "--info", "{d}/./o.off", "--sigma", "0.2"],
+     "the same file as -o {d}/o.off"),
+    (["add-noise", "{d}/s.off", "-o", "{d}/s.off", "--level", "0.01"], "is the input"),
+    (["compare", "{d}/s.off", "--result", "x={d}/s.off", "--meshlab", "", "-o", "{d}/t.csv", "--chart", "{d}/s.off"],
+     "is the input"),
+    (["warp", "{d}/i.png", "--handles", "{d}/h.json", "-o", "{d}/i.png", "--method", "rigid"], "is the input"),
+    (["warp", "{d}/i.png", "--handles", "{d}/h.json", "-o", "{d}", "--method", "rigid"], "is a directory"),
+])
+def test_outputs_are_checked_before_any_work(tmp_path, args, message):
+    """An output that is an input, collides with another output or cannot be written in its
+    folder: one line naming the option, exit 1, every file as it was."""
+    from mlspipe.io import Handles, write_handles, write_image, write_mesh
+    from mlspipe.meshes import make_primitive
+
+    m = make_primitive("sphere", resolution=8)
+    write_mesh(tmp_path / "s.off", m.vertices, m.faces)
+    (tmp_path / "afile").write_text("a file, not a folder")
+    write_image(tmp_path / "i.png", np.full((20, 30, 3), 100, np.uint8))
+    p = np.array([[2.0, 2.0], [20.0, 3.0], [10.0, 15.0]])
+    write_handles(tmp_path / "h.json", Handles(p, p + 1.0, np.zeros((0, 2, 2)), np.zeros((0, 2, 2))))
+    before = {p.name: p.read_bytes() for p in tmp_path.iterdir()}
+    proc = run_cli(*[a.format(d=tmp_path) for a in args], check=False)
+    assert proc.returncode == 1
+    lines = proc.stderr.strip().splitlines()
+    assert len(lines) == 1 and "error:" in lines[0] and message.format(d=tmp_path) in lines[0], proc.stderr
+    assert {p.name: p.read_bytes() for p in tmp_path.iterdir()} == before
+
+
 def test_usage_errors_exit_nonzero(tmp_path):
     proc = run_cli("field", "x.csv", check=False)
     assert proc.returncode == 2 and "required" in proc.stderr

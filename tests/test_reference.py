@@ -50,6 +50,10 @@ def test_wrapper_refuses_a_filter_that_moved_nothing(noisy_sphere):
     nudged = v.copy()
     nudged[7] += 1e-3  # 1e-3 of the sphere's radius: a real move
     assert _checked("one vertex moved", nudged, v, 1) is not None
+    # a real filter on the mesh far from the origin (a georeferenced scan) still counts
+    far = noisy.vertices + 1e5
+    out = meshlab_smoothing(far, noisy.faces, "taubin")
+    assert np.abs(out - far).max() < 0.1  # smaller than 1e-6 of the coordinates
     # and it can be asked for more than moved
     with pytest.raises(ReferenceError, match="fewer than"):
         meshlab_smoothing(noisy.vertices, noisy.faces, "laplacian", min_moved=len(noisy.vertices) + 1)

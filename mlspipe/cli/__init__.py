@@ -53,6 +53,52 @@ def check_figure_format(path, option: str) -> None:
                          f"{', '.join(sorted(kinds))}")
 
 
+#: argparse destinations that name files a command writes, and their options.
+_OUTPUTS = {"output": "-o", "info": "--info", "json": "--json", "chart": "--chart"}
+#: ... and files it reads (for LABEL=PATH and METHOD=PATH specs, the part after "=").
+_INPUTS = ("points", "field", "fields", "source", "mesh", "input", "clean", "result", "meshes", "error_of", "image",
+           "handles", "warped")
+
+
+def _values(value) -> list[str]:
+    if value is None:
+        return []
+    return [str(v) for v in value] if isinstance(value, (list, tuple)) else [str(value)]
+
+
+def check_output_paths(args) -> None:
+    """Every output is checked before any work, so that a bad one leaves nothing behind:
+    not a directory, inside a directory that exists or can be made and is writable, not
+    the same file as another output, and not one of the inputs (inputs are never
+    overwritten)."""
+    from pathlib import Path
+
+    inputs = []
+    for dest in _INPUTS:
+        for value in _values(getattr(args, dest, None)):
+            inputs += [c for c in {value, value.partition("=")[2]} if c and os.path.isfile(c)]
+    seen: dict[str, str] = {}
+    for dest, option in _OUTPUTS.items():
+        for value in _values(getattr(args, dest, None)):
+            path = Path(value)
+            if path.is_dir():
+                raise ValueError(f"{option} {value}: is a directory")
+            parent = path.absolute().parent
+            while not parent.exists():
+                parent = parent.parent
+            if not parent.is_dir():
+                raise ValueError(f"{option} {value}: {parent} is not a directory")
+            if not os.access(parent, os.W_OK | os.X_OK):
+                raise ValueError(f"{option} {value}: cannot write in {parent}")
+            key = os.path.realpath(path)
+            if key in seen:
+                raise ValueError(f"{option} {value}: the same file as {seen[key]}")
+            seen[key] = f"{option} {value}"
+            for src in inputs:
+                if os.path.realpath(src) == key or (path.exists() and os.path.samefile(src, path)):
+                    raise ValueError(f"{option} {value}: is the input {src}; inputs are never overwritten")
+
+
 def build_parser() -> argparse.ArgumentParser:
     import importlib
 
@@ -81,6 +127,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     from ..io import InputError
 
     try:
+        check_output_paths(args)
         return int(args.func(args) or 0)
     except (InputError, ValueError, OSError, RuntimeError) as exc:
         # RuntimeError: a PyMeshLab filter that did nothing (mlspipe.reference.ReferenceError),

@@ -188,7 +188,8 @@ def run_add_noise(args) -> int:
 
 def _not_a_directory(path, option: str) -> None:
     """An output that names an existing directory fails only after the work is done, with
-    the other outputs already written: refuse it up front."""
+    the other outputs already written: refuse it up front (the outputs named on the command
+    line are checked by :func:`mlspipe.cli.check_output_paths`; this is for derived ones)."""
     if path is not None and Path(path).is_dir():
         raise ValueError(f"{option} {path}: is a directory")
 
@@ -197,8 +198,6 @@ def run_smooth(args) -> int:
     from ..io import InputError, atomic_path, read_mesh, write_mesh
     from ..meshes import mesh_scale, smooth_arrays
 
-    _not_a_directory(args.output, "-o")
-    _not_a_directory(args.info, "--info")
     if args.normal_scale is not None and not (args.normal_scale > 0 and args.normal_scale < float("inf")):
         raise ValueError(f"--normal-scale must be a positive length, got {args.normal_scale}")
     if args.tangential is not None and args.tangential < 0:
@@ -314,7 +313,6 @@ def run_render(args) -> int:
         raise ValueError(f"--size must be at least 16 pixels, got {args.size}")
     if args.vmax is not None and not (np.isfinite(args.vmax) and args.vmax > 0):
         raise ValueError(f"--vmax must be a positive number, got {args.vmax}")
-    _not_a_directory(args.output, "-o")
     check_figure_format(args.output, "-o")
     meshes = [read_mesh(p) for p in args.meshes]
     for p, m in zip(args.meshes, meshes):
