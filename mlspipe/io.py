@@ -657,8 +657,9 @@ def read_handles(path: PathType) -> Handles:
     ------
     InputError
         Missing file, invalid JSON, unknown keys, wrong shapes, non-finite numbers,
-        mismatched source/target counts, duplicate source handles, zero-length segments
-        or no handle at all.
+        mismatched source/target counts, duplicate source handles or segments,
+        zero-length segments, a description or comment that is not a string, or no
+        handle at all.
     """
     import json
 
@@ -675,6 +676,9 @@ def read_handles(path: PathType) -> Handles:
     unknown = sorted(set(data) - set(_HANDLE_KEYS))
     if unknown:
         raise InputError(path, f"unknown key(s) {', '.join(map(repr, unknown))} (known: {', '.join(_HANDLE_KEYS)})")
+    for key in ("description", "comment"):
+        if key in data and not isinstance(data[key], str):
+            raise InputError(path, f"{key} must be a string, got {type(data[key]).__name__}")
     if "segments" not in data:
         missing = [k for k in ("source", "target") if k not in data]
         if missing:

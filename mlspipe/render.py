@@ -380,7 +380,8 @@ def _show_image(ax, image: np.ndarray) -> None:
         bg = np.where(((xx // 12 + yy // 12) % 2)[..., None] == 0, 235, 210).astype(np.float64)
         a = img[..., 3:4] / 255.0
         img = (img[..., :3] * a + bg * (1 - a)).astype(np.uint8)
-    ax.imshow(img, cmap="gray" if img.ndim == 2 else None, extent=(-0.5, w - 0.5, h - 0.5, -0.5),
+    # grey: the 8-bit range, not each panel's own min..max (the same level must look the same)
+    ax.imshow(img, cmap="gray" if img.ndim == 2 else None, vmin=0, vmax=255, extent=(-0.5, w - 0.5, h - 0.5, -0.5),
               interpolation="nearest")
     ax.set_xlim(-0.5, w - 0.5)
     ax.set_ylim(h - 0.5, -0.5)

@@ -143,6 +143,16 @@ def check_handles(source: ArrayLike | None, target: ArrayLike | None = None, *,
         zero = np.flatnonzero(length == 0)
         if zero.size:
             raise ValueError(f"segments: segment {zero[0]} has zero length (both ends at {s[zero[0], 0].tolist()})")
+        # duplicates among segments (the same two ends, in either order)
+        key = np.where((s[:, 0, 0] < s[:, 1, 0]) | ((s[:, 0, 0] == s[:, 1, 0]) & (s[:, 0, 1] <= s[:, 1, 1])),
+                       0, 1)
+        canon = np.stack([s[np.arange(len(s)), key], s[np.arange(len(s)), 1 - key]], axis=1).reshape(-1, 4)
+        order = np.lexsort(canon.T[::-1])
+        same = np.flatnonzero(np.all(canon[order[1:]] == canon[order[:-1]], axis=1))
+        if same.size:
+            i, j = sorted((int(order[same[0]]), int(order[same[0] + 1])))
+            raise ValueError(f"segments: segments {i} and {j} coincide, from {s[i, 0].tolist()} to "
+                             f"{s[i, 1].tolist()} (each source segment may carry one handle)")
         if len(p):
             _, on, _ = _deform.segment_weights(p, s[:, 0], s[:, 1])
             if on.any():
@@ -670,7 +680,7 @@ class BackwardMap:
 
 def _axis(n: int, step: int, margin: int) -> FloatArray:
     """Node coordinates from -margin*step to at least (n - 1) + margin*step."""
-    k = -(-(n - 1) // step) + 2 * margin  # cells
+    k = max(-(-(n - 1) // step) + 2 * margin, 1)  # cells (at least one: a 1-px side needs two nodes)
     return -margin * step + step * np.arange(k + 1, dtype=np.float64)
 
 
@@ -826,7 +836,7 @@ def parse_fill(value, channels: int) -> tuple[float, ...] | None:
 
     Accepts None / "auto" (transparent for 4-channel images, white otherwise),
     "transparent", "none", a name "white" / "black", "#rrggbb[aa]", "r,g,b[,a]"
-    (0-255), a number (grey) or a sequence of numbers.
+    (0-255), a number (grey; opaque on an RGBA image) or a sequence of numbers.
     """
     if value is None or (isinstance(value, str) and value.strip().lower() == "auto"):
         return None if channels == 4 else (255.0,) * max(channels, 1)
@@ -855,8 +865,8 @@ def parse_fill(value, channels: int) -> tuple[float, ...] | None:
         values = tuple(float(x) for x in value)
     if not all(np.isfinite(values)) or not values:
         raise ValueError(f"fill must be finite channel values, got {value!r}")
-    if len(values) == 1:
-        values = values * channels
+    if len(values) == 1:  # a grey level: opaque on an image with alpha
+        values = values * 3 + (255.0,) if channels == 4 else values * channels
     if channels in (1, 3) and len(values) == 4:
         if values[3] < 255:
             return None if values[3] == 0 else values  # alpha requested: handled by the caller
@@ -905,6 +915,11 @@ def remap(image: np.ndarray, bmap: BackwardMap, *, interpolation: str = "linear"
         Default 'linear'.
     border : {'constant', 'replicate', 'reflect', 'reflect101', 'wrap'}, optional
         How source positions outside the image are read (default 'constant': the fill).
+        With the ``exact`` inverse the map only has source positions up to one grid cell
+        outside the image (the grid's margin): output pixels beyond the deformed grid
+        are uncovered and take the fill whatever the border mode, so how much border
+        content shows depends on the grid step. ``swap`` has a source position for
+        every output pixel.
     fill : optional
         Colour of pixels outside the source image and of pixels no deformed triangle
         covers; see :func:`parse_fill`. Default: transparent for images with alpha, white

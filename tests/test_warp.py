@@ -467,6 +467,10 @@ def test_handle_files_of_the_repository():
     ('{"source": [[0, 0], ["a", 0]], "target": [[1, 1], [2, 2]]}', "of numbers"),
     ('{"source": [[0, 0], [1, 0]], "target": [[1, 1], [2, 2]], "handels": 1}', "unknown key(s) 'handels'"),
     ('{"source": [], "target": []}', "has no handles"),
+    ('{"source": [], "target": [], "segments": {"source": [[[0, 0], [9, 1]], [[9, 1], [0, 0]]], '
+     '"target": [[[0, 0], [9, 1]], [[0, 30], [9, 31]]]}}', "segments 0 and 1 coincide"),
+    ('{"source": [[0, 0], [5, 5]], "target": [[0, 0], [5, 6]], "description": 5}', "description must be a string"),
+    ('{"source": [[0, 0], [5, 5]], "target": [[0, 0], [5, 6]], "comment": ["a"]}', "comment must be a string"),
 ])
 def test_bad_handle_files(tmp_path, content, problem):
     path = tmp_path / "h.json"
@@ -603,6 +607,63 @@ def test_remap_rejects_bad_images(handles16):
         remap(np.zeros((20, 20), np.int64), bmap)
     with pytest.raises(ValueError, match="C in 1, 3, 4"):
         remap(np.zeros((20, 20, 2), np.uint8), bmap)
+
+
+def test_a_grey_fill_is_opaque_on_an_image_with_alpha():
+    from mlspipe.warp import parse_fill
+
+    assert parse_fill("128", 4) == (128.0, 128.0, 128.0, 255.0)
+    assert parse_fill(0, 4) == (0.0, 0.0, 0.0, 255.0)  # black, not transparent
+    assert parse_fill("128", 3) == (128.0,) * 3 and parse_fill("transparent", 4) is None
+
+
+def test_a_one_pixel_side_warps_with_a_coarse_swap_grid():
+    img = np.tile(np.arange(0, 250, 25, dtype=np.uint8)[None, :, None], (1, 1, 3))  # 1 x 10
+    p = np.array([[2.0, 0.0], [8.0, 0.5], [5.0, 3.0]])
+    q = p + [0.5, 0.0]
+    fine = warp_image(img, p, q, method="rigid", inverse="swap")
+    coarse = warp_image(img, p, q, method="rigid", inverse="swap", grid=3)
+    assert coarse.shape == img.shape
+    assert np.abs(coarse.astype(int) - fine.astype(int)).max() <= 2  # a translation: bilinear between nodes
+
+
+def test_16_bit_images_are_not_written_to_8_bit_formats(tmp_path, files):
+    img, h = files
+    wide = tmp_path / "in16.png"
+    write_image(wide, (read_image(img).astype(np.uint16) * 257))
+    for ext in (".jpg", ".bmp", ".webp"):
+        with pytest.raises(ValueError, match="holds 8 bits per channel"):
+            write_image(tmp_path / f"x{ext}", np.zeros((4, 4, 3), np.uint16))
+        out = tmp_path / f"w16{ext}"
+        proc = run_cli("warp", wide, "--handles", h, "-o", out, check=False)
+        assert proc.returncode == 1 and f"{out}: {ext} holds 8 bits" in proc.stderr.strip().splitlines()[-1]
+        assert not out.exists()
+    run_cli("warp", wide, "--handles", h, "-o", tmp_path / "w16.tif")
+    assert read_image(tmp_path / "w16.tif").dtype == np.uint16
+
+
+def test_image_size_errors_name_the_image(tmp_path, files):
+    _, h = files
+    wide = tmp_path / "wide.png"
+    write_image(wide, np.zeros((4, 33000), np.uint8))
+    proc = run_cli("warp", wide, "--handles", h, "-o", tmp_path / "o.png", check=False)
+    last = proc.stderr.strip().splitlines()[-1]
+    assert proc.returncode == 1 and last.startswith(f"mlspipe warp: error: {wide}: ") and "32767" in last
+
+
+def test_grey_panels_share_the_8_bit_range():
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from mlspipe.render import _show_image
+
+    fig, ax = plt.subplots()
+    _show_image(ax, np.full((8, 8), 140, np.uint8))
+    norm = ax.images[0].norm
+    assert (norm.vmin, norm.vmax) == (0, 255)  # not this panel's own min..max
+    plt.close(fig)
 
 
 def test_fill_scales_to_the_image_range(handles16):

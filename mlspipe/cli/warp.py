@@ -35,7 +35,9 @@ def _add_remap_options(p: argparse.ArgumentParser) -> None:
     p.add_argument("--interpolation", choices=INTERPOLATIONS, default="linear",
                    help="cv2.remap interpolation (default linear)")
     p.add_argument("--border", choices=BORDERS, default="constant",
-                   help="how source positions outside the image are read (default constant: the fill colour)")
+                   help="how source positions outside the image are read (default constant: the fill "
+                        "colour); with --inverse exact only within one grid cell of the image, farther "
+                        "pixels take the fill")
     p.add_argument("--fill", default="auto", help=_FILL_HELP)
 
 
@@ -99,8 +101,9 @@ def run_make_image(args) -> int:
     return 0
 
 
-def _warper(path_handles: str, handles, shape, args, method: str):
-    """An ImageWarper; handle problems are reported against the handle file."""
+def _warper(path_handles: str, handles, shape, args, method: str, path_image: str):
+    """An ImageWarper; handle problems are reported against the handle file, size problems
+    against the image."""
     from ..io import InputError
     from ..warp import ImageWarper
 
@@ -114,16 +117,18 @@ def _warper(path_handles: str, handles, shape, args, method: str):
             raise ValueError(f"--{msg}") from None
         if first in ("source", "segments", "target", "target_segments"):
             raise InputError(path_handles, msg) from None
+        if first == "shape":
+            raise InputError(path_image, msg.split(": ", 1)[-1]) from None
         raise
 
 
-def _warp_one(image, handles, args, method: str, path_handles: str):
+def _warp_one(image, handles, args, method: str, path_handles: str, path_image: str):
     import numpy as np
 
     from ..io import InputError
     from ..warp import remap
 
-    warper = _warper(path_handles, handles, image.shape, args, method)
+    warper = _warper(path_handles, handles, image.shape, args, method, path_image)
     h, w = image.shape[:2]
     outside = np.concatenate([handles.source, handles.segments.reshape(-1, 2)])
     n_out = int(((outside[:, 0] < -0.5) | (outside[:, 0] > w - 0.5) | (outside[:, 1] < -0.5)
@@ -157,12 +162,13 @@ def _check_fill(args, image) -> None:
 
 
 def run_warp(args) -> int:
-    from ..io import read_handles, read_image, write_image
+    from ..io import check_image_format, read_handles, read_image, write_image
 
     image = read_image(args.image)
+    check_image_format(args.output, image.dtype)  # before the work: a 16-bit image needs .png or .tif
     _check_fill(args, image)
     handles = read_handles(args.handles)
-    out = _warp_one(image, handles, args, args.method, args.handles)
+    out = _warp_one(image, handles, args, args.method, args.handles, args.image)
     write_image(args.output, out)
     log.info("wrote %s", args.output)
     return 0
@@ -188,7 +194,8 @@ def run_warp_figure(args) -> int:
                                    f"{args.image} {image.shape[1]} x {image.shape[0]}: not its warp")
     panels = {}
     for method in METHODS:
-        panels[method] = given[method] if method in given else _warp_one(image, handles, args, method, args.handles)
+        panels[method] = (given[method] if method in given
+                          else _warp_one(image, handles, args, method, args.handles, args.image))
     title = args.title
     if title is None:
         import json
