@@ -352,6 +352,8 @@ def read_mesh(path: PathType) -> TriMesh:
         if len(vertices) != nv or len(faces) < nf:
             raise InputError(path, f"truncated or malformed: header announces {nv} vertices and {nf} faces, "
                                    f"Open3D read {len(vertices)} and {len(faces)}")
+        if len(faces) > nf:  # Open3D fan-triangulates polygons
+            _polygons_triangulated(path, nf, None, len(faces))
     if vertices.shape[0] == 0:
         raise InputError(path, "Open3D read no vertices (malformed or empty file)")
     bad = np.flatnonzero(~np.isfinite(vertices).all(axis=1))
@@ -374,6 +376,14 @@ def read_mesh(path: PathType) -> TriMesh:
                             "no normal", path, int(zero.sum()), int(np.flatnonzero(zero)[0]))
             normals = raw / np.where(zero, 1.0, length)[:, None]
     return TriMesh(vertices, faces, normals)
+
+
+def _polygons_triangulated(path: Path, faces: int, polygons: int | None, triangles: int) -> None:
+    """Warn that the connectivity is not the file's: its polygons became triangles."""
+    if polygons is None or polygons:
+        which = "some are polygons" if polygons is None else f"{polygons} with more than 3 corners"
+        log.warning("%s: of its %d faces %s; fan-triangulated into %d triangles, as outputs are written",
+                    path, faces, which, triangles)
 
 
 def _read_off(path: Path):
@@ -413,6 +423,7 @@ def _read_off(path: Path):
         except ValueError:
             raise InputError(path, f"line {no}: not a number in {' '.join(tok)!r}") from None
     tris = []
+    polygons = 0
     for k in range(nf):
         no, tok = lines[pos + nv + k]
         try:
@@ -423,7 +434,9 @@ def _read_off(path: Path):
         if count < 3 or len(idx) != count:
             raise InputError(path, f"line {no}: a face needs a count >= 3 and that many indices")
         tris.extend((idx[0], idx[j], idx[j + 1]) for j in range(1, count - 1))
+        polygons += count > 3
     faces = np.asarray(tris, np.int64).reshape(-1, 3)
+    _polygons_triangulated(path, nf, polygons, len(faces))
     return data[:, :3].copy(), faces, (data[:, 3:6].copy() if has_normals else None)
 
 
@@ -443,7 +456,7 @@ def _read_obj(path: Path):
     # PyMeshLab cleans as it reads: it drops vertices with non-finite coordinates (and
     # renumbers the rest) and faces with out-of-range or repeated indices, silently; count
     # what the file holds and refuse what it did not keep
-    n_v = n_vn = n_tri = 0
+    n_v = n_vn = n_tri = n_poly = n_faces = 0
     with open(path, encoding="utf-8", errors="replace") as fh:
         for number, line in enumerate(fh, 1):
             if line.startswith("v "):
@@ -458,12 +471,16 @@ def _read_obj(path: Path):
             elif line.startswith("vn "):
                 n_vn += 1
             elif line.startswith("f "):
-                n_tri += max(len(line.split()) - 3, 0)  # a polygon of k corners: k - 2 triangles
+                corners = len(line.split()) - 1
+                n_tri += max(corners - 2, 0)  # a polygon of k corners: k - 2 triangles
+                n_poly += corners > 3
+                n_faces += 1
     if len(vertices) != n_v:
         raise InputError(path, f"holds {n_v} vertices, the reader kept {len(vertices)}")
     if len(faces) != n_tri:
         raise InputError(path, f"{n_tri - len(faces)} of its {n_tri} triangles were dropped by the reader "
                                "(vertex indices out of range, or a face repeating a vertex)")
+    _polygons_triangulated(path, n_faces, n_poly, n_tri)
     raw = None
     if n_vn and n_vn != n_v:
         log.warning("%s: its %d normals are given per face corner, not per vertex (%d vertices): ignored",

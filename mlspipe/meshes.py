@@ -437,6 +437,20 @@ def _relax_tangentially(vertices, faces, movable, *, rounds, weight, reproject):
     return out
 
 
+def _weld(v: FloatArray, f: np.ndarray) -> tuple[np.ndarray, np.ndarray] | None:
+    """Vertices at exactly the same position, merged: one vertex of each position (``rep``)
+    and every vertex's index among them (``v[rep][inverse] == v``), or None where all
+    positions differ."""
+    order = np.lexsort((v[:, 2], v[:, 1], v[:, 0]))
+    sv = v[order]
+    first = np.r_[True, np.any(sv[1:] != sv[:-1], axis=1)]
+    if first.all():
+        return None
+    inverse = np.empty(len(v), np.int64)
+    inverse[order] = np.cumsum(first) - 1
+    return order[first], inverse
+
+
 def _file_normals(normals: ArrayLike, v: FloatArray, f: np.ndarray) -> tuple[FloatArray, np.ndarray]:
     """The mesh's own normals, renormalised, and where they are defined. A zero or
     non-finite row is no normal: the vertex takes its area-weighted face normal if it has
@@ -575,6 +589,23 @@ def smooth_arrays(vertices: ArrayLike, faces: ArrayLike, normals: ArrayLike | No
         raise ValueError(f"normal_mode must be one of {', '.join(NORMAL_MODES)}, got {normal_mode!r}")
     project = METHODS[method]
     has_file = normals is not None
+    # normals from the faces (not the file's): a vertex that shares its position with another
+    # (a triangle soup, a seam) is one point of the surface, so the mesh-based steps (scale,
+    # normals, their diffusion, the relaxation) see the faces around it all; a soup's
+    # triangles would otherwise each be a separate patch, and the relaxation shrinks them
+    if normal_mode == "auto":
+        from_faces = not has_file if (sigma is not None or method == "rimls") else True
+    else:
+        from_faces = normal_mode in ("faces", "smoothed", "refined")
+    welded = _weld(v, f) if from_faces and f.size else None
+    if welded is not None:
+        rep, inverse = welded
+        log.info("%d vertices share their position with another: each position is smoothed as one vertex",
+                 len(v) - len(rep))
+        res = smooth_arrays(v[rep], inverse[f], None, sigma=sigma, iterations=iterations, normal_mode=normal_mode,
+                            normal_scale=normal_scale, bias_correction=bias_correction, method=method, cutoff=cutoff,
+                            progress=progress, tangential=tangential, **method_options)
+        return SmoothResult(res.vertices[inverse], res.normals[inverse], dict(res.info, welded=len(v) - len(rep)))
     if method == "rimls":
         return _smooth_rimls(v, f, normals, sigma=sigma, iterations=iterations, normal_mode=normal_mode,
                              cutoff=cutoff, progress=progress, tangential=tangential,
@@ -639,8 +670,8 @@ def smooth_arrays(vertices: ArrayLike, faces: ArrayLike, normals: ArrayLike | No
     info["undefined"] = int(np.count_nonzero(~res.defined))
     info["researched"] = int(getattr(res, "researched", 0))
     info["relisted"] = int(getattr(res, "relisted", 0))
-    if tangential is None:
-        tangential = TANGENTIAL_ROUNDS if mode == "refined" else 0
+    if tangential is None:  # zero iterations leave the mesh as it is, unless asked otherwise
+        tangential = TANGENTIAL_ROUNDS if mode == "refined" and iterations > 0 else 0
     elif int(tangential) != tangential or tangential < 0:
         raise ValueError(f"tangential must be an integer >= 0, got {tangential!r}")
     if tangential and f.size:
@@ -661,6 +692,7 @@ def smooth_arrays(vertices: ArrayLike, faces: ArrayLike, normals: ArrayLike | No
         out[keep] += offset
         info["bias_gain"] = gain
         info["noise"] = math.sqrt(noise2)
+    info["bias_correction"] = bool(bias_correction and iterations > 0)  # what was applied
     if info["undefined"]:
         log.info("%d vertices had no sample within %.4g and stayed where they were", info["undefined"],
                  cutoff * sigma)
@@ -709,7 +741,8 @@ def smooth(mesh: Any, *, sigma: float | None = None, iterations: int | None = No
         way to its neighbours' mean within its tangent plane and is projected onto the
         MLS surface again. Projection removes only the normal part of the noise; the
         tangential part left behind folds triangles. Default: 4 with ``refined``
-        normals (the automatic mode), else 0 (the exercise's plain projection).
+        normals (the automatic mode), else 0 (the exercise's plain projection), and 0
+        with ``iterations=0`` (the mesh is then returned unchanged).
     return_info : bool
         Also return the ``info`` dict of :class:`SmoothResult`.
 

@@ -186,6 +186,22 @@ def test_malformed_off(tmp_path, text, message):
     assert str(err.value).startswith(str(path))
 
 
+@pytest.mark.parametrize("name, text", [
+    ("q.off", "OFF\n4 1 0\n0 0 0\n1 0 0\n1 1 0\n0 1 0\n4 0 1 2 3\n"),
+    ("q.obj", "v 0 0 0\nv 1 0 0\nv 1 1 0\nv 0 1 0\nf 1 2 3 4\n"),
+    ("q.ply", "ply\nformat ascii 1.0\nelement vertex 4\nproperty float x\nproperty float y\nproperty float z\n"
+              "element face 1\nproperty list uchar int vertex_indices\nend_header\n0 0 0\n1 0 0\n1 1 0\n0 1 0\n"
+              "4 0 1 2 3\n"),
+])
+def test_polygons_are_triangulated_with_a_warning(tmp_path, caplog, name, text):
+    """The connectivity is then not the file's: the reader says so, naming the file."""
+    path = write(tmp_path / name, text)
+    with caplog.at_level("WARNING", logger="mlspipe.io"):
+        m = read_mesh(path)
+    assert m.faces.tolist() == [[0, 1, 2], [0, 2, 3]]
+    assert f"{path}: of its 1 faces" in caplog.text and "fan-triangulated into 2 triangles" in caplog.text
+
+
 def test_zero_stored_normals_mean_no_normal(tmp_path, caplog):
     """A zero normal is read as "no normal at this vertex" (zero row, a warning naming the
     file), not refused; all zero is a file without normals."""

@@ -280,6 +280,35 @@ def test_a_vertex_without_a_stored_normal_takes_its_face_normal(tmp_path, method
     np.testing.assert_array_equal(back.normals[-1], 0.0)
 
 
+def test_a_triangle_soup_is_smoothed_like_its_welded_mesh():
+    """Vertices at one position are one surface point for the mesh-based steps: the soup of a
+    noisy sphere (each face with its own three vertices) gives the welded mesh's result at
+    every corner, where the relaxation used to shrink every triangle to a point."""
+    noisy, _ = noisy_primitive("sphere", resolution=20, noise=0.01, seed=1)
+    v, f = noisy.vertices, noisy.faces
+    soup_v, soup_f = v[f.ravel()], np.arange(3 * len(f)).reshape(-1, 3)
+    for kw in ({}, dict(sigma=0.2, iterations=3)):
+        mesh = smooth_arrays(v, f, **kw)
+        soup = smooth_arrays(soup_v, soup_f, **kw)
+        np.testing.assert_allclose(soup.vertices, mesh.vertices[f.ravel()], atol=1e-12)
+        np.testing.assert_allclose(soup.normals, mesh.normals[f.ravel()], atol=1e-12)
+        assert soup.info["welded"] == len(soup_v) - len(v) and "welded" not in mesh.info
+    # with the file's normals each copy keeps its own (split normals at a crease stay split)
+    n = np.tile([0.0, 0.0, 1.0], (len(soup_v), 1))
+    assert "welded" not in smooth_arrays(soup_v, soup_f, n, sigma=0.2).info
+
+
+def test_zero_iterations_leave_the_mesh_unchanged_in_every_mode():
+    noisy, _ = noisy_primitive("sphere", resolution=16, noise=0.01, seed=2)
+    v, f = noisy.vertices, noisy.faces
+    for kw in ({}, dict(sigma=0.3, normal_mode="refined"), dict(sigma=0.3)):
+        res = smooth_arrays(v, f, iterations=0, **kw)
+        np.testing.assert_array_equal(res.vertices, v)
+        assert res.info["tangential"] == 0 and res.info["bias_correction"] is False
+    # asked for explicitly, the relaxation still runs
+    assert not np.array_equal(smooth_arrays(v, f, iterations=0, tangential=2).vertices, v)
+
+
 def test_default_method_is_the_sphere_fit_only_in_the_automatic_mode():
     from mlspipe.meshes import AUTO_METHOD, default_method
 
@@ -538,6 +567,22 @@ def test_cli_smooth_bad_input(tmp_path, content, needle):
     lines = proc.stderr.strip().splitlines()
     assert lines[-1].startswith("mlspipe smooth: error: ") and str(src) in lines[-1] and needle in lines[-1]
     assert not out.exists() and not list(tmp_path.glob(".out*"))
+
+
+@pytest.mark.parametrize("content, args, needle", [
+    ("OFF\n3 1 0\n0 0 0\n1 0 0\n2 0 0\n3 0 1 2\n", ["smooth", "--sigma", "0.5"], "no vertex has a usable normal"),
+    ("OFF\n3 1 0\n0 0 0\n1 0 0\n2 0 0\n3 0 1 2\n", ["smooth"], "no vertex has a usable normal"),
+    ("OFF\n3 1 0\n1 1 1\n1 1 1\n1 1 1\n3 0 1 2\n", ["smooth", "--sigma-edges", "2"], "all edges have zero length"),
+    ("OFF\n3 1 0\n1 1 1\n1 1 1\n1 1 1\n3 0 1 2\n", ["render"], "no face of non-zero area"),
+])
+def test_mesh_content_errors_name_the_file(tmp_path, content, args, needle):
+    src = tmp_path / "degenerate.off"
+    src.write_text(content)
+    out = tmp_path / ("out.png" if args[0] == "render" else "out.off")
+    proc = run_cli(args[0], src, "-o", out, *args[1:], check=False)
+    last = proc.stderr.strip().splitlines()[-1]
+    assert proc.returncode == 1 and last.startswith(f"mlspipe {args[0]}: error: {src}: ") and needle in last
+    assert not out.exists()
 
 
 def test_cli_smooth_usage_errors(tmp_path, small_mesh):

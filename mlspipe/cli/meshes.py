@@ -194,6 +194,18 @@ def _not_a_directory(path, option: str) -> None:
         raise ValueError(f"{option} {path}: is a directory")
 
 
+def _option_or_file_error(args, exc: ValueError) -> Exception:
+    """A library error about a parameter names its option (``sigma must ...`` -> ``--sigma
+    must ...``); any other is about the mesh's content and names the file."""
+    from ..io import InputError
+
+    msg = str(exc)
+    first = msg.split(maxsplit=1)[0].rstrip(":") if msg else ""
+    if first.isidentifier() and hasattr(args, first):
+        return ValueError(f"--{first.replace('_', '-')}{msg[len(first):]}")
+    return InputError(args.mesh, msg)
+
+
 def run_smooth(args) -> int:
     from ..io import InputError, atomic_path, read_mesh, write_mesh
     from ..meshes import mesh_scale, smooth_arrays
@@ -209,7 +221,10 @@ def run_smooth(args) -> int:
             raise ValueError(f"--sigma-edges must be > 0, got {args.sigma_edges}")
         if not len(m.faces):
             raise InputError(args.mesh, "has no faces, so no edge length: give --sigma")
-        sigma = args.sigma_edges * mesh_scale(m.vertices, m.faces)
+        try:
+            sigma = args.sigma_edges * mesh_scale(m.vertices, m.faces)
+        except ValueError as exc:
+            raise InputError(args.mesh, f"{exc}: no edge length to scale --sigma-edges by") from None
     mode = "refined" if args.normals == "estimate" else args.normals
     if mode == "file" and m.normals is None:
         raise InputError(args.mesh, "has no vertex normals, but --normals file was asked for")
@@ -233,10 +248,13 @@ def run_smooth(args) -> int:
     log.info("%s: %d vertices, %d faces%s", args.mesh, len(m.vertices), len(m.faces),
              ", normals in the file (renormalised)" if m.normals is not None else "")
     with Timer("smoothing"):
-        res = smooth_arrays(m.vertices, m.faces, m.normals, sigma=sigma, iterations=args.iterations,
-                            normal_mode=mode, normal_scale=args.normal_scale, bias_correction=bias,
-                            tangential=args.tangential, method=method, cutoff=args.cutoff, progress=True,
-                            **method_options)
+        try:
+            res = smooth_arrays(m.vertices, m.faces, m.normals, sigma=sigma, iterations=args.iterations,
+                                normal_mode=mode, normal_scale=args.normal_scale, bias_correction=bias,
+                                tangential=args.tangential, method=method, cutoff=args.cutoff, progress=True,
+                                **method_options)
+        except ValueError as exc:
+            raise _option_or_file_error(args, exc) from None
     info = res.info
     log.info("%s, sigma %.6g (%s), %d iterations, normals %s, bias correction %s, %d tangential rounds; "
              "%d vertices undefined (stayed put), %d new local lists, %d searched again", info["method"].upper(),
@@ -315,9 +333,13 @@ def run_render(args) -> int:
         raise ValueError(f"--vmax must be a positive number, got {args.vmax}")
     check_figure_format(args.output, "-o")
     meshes = [read_mesh(p) for p in args.meshes]
+    from ..meshes import vertex_normals
+
     for p, m in zip(args.meshes, meshes):
         if not len(m.faces):
             raise InputError(p, "has no faces to render")
+        if not vertex_normals(m.vertices, m.faces)[1].any():  # Open3D's renderer crashes on these
+            raise InputError(p, "has no face of non-zero area: nothing to render")
     titles = args.titles.split(",") if args.titles else [Path(p).stem for p in args.meshes]
     if len(titles) != len(meshes) + (1 if args.error_of else 0):
         titles = (titles + [Path(p).stem for p in args.meshes])[:len(meshes)]
