@@ -566,6 +566,10 @@ _HANDLE_KEYS = ("source", "target", "segments", "description", "comment")
 def read_image(path: PathType) -> np.ndarray:
     """Read an image as ``(H, W)`` grey, ``(H, W, 3)`` RGB or ``(H, W, 4)`` RGBA (uint8 or uint16).
 
+    Images without alpha are turned as their EXIF orientation says (as viewers show them);
+    OpenCV keeps an alpha channel only by ignoring the orientation, so RGBA images are
+    read as stored.
+
     Raises
     ------
     InputError
@@ -580,6 +584,13 @@ def read_image(path: PathType) -> np.ndarray:
     image = cv2.imdecode(data, cv2.IMREAD_UNCHANGED) if data.size else None
     if image is None:
         raise InputError(path, "not a readable image (OpenCV could not decode it)")
+    if image.ndim == 2 or image.shape[2] < 4:
+        # IMREAD_UNCHANGED ignores the EXIF orientation, which every viewer applies (a phone's
+        # portrait JPEG is stored sideways): without alpha, decode again with it applied, so
+        # that handles picked on the image as shown land where they were picked
+        shown = cv2.imdecode(data, cv2.IMREAD_ANYDEPTH | cv2.IMREAD_ANYCOLOR)
+        if shown is not None and shown.dtype == image.dtype and shown.ndim == image.ndim:
+            image = shown
     if image.dtype not in (np.uint8, np.uint16):
         raise InputError(path, f"unsupported pixel type {image.dtype} (8- or 16-bit images only)")
     if image.ndim == 3 and image.shape[2] == 1:

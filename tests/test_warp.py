@@ -651,6 +651,35 @@ def test_image_size_errors_name_the_image(tmp_path, files):
     assert proc.returncode == 1 and last.startswith(f"mlspipe warp: error: {wide}: ") and "32767" in last
 
 
+#: EXIF orientation -> how the stored pixels are turned to be shown (array rows, columns)
+_EXIF_TURNS = {1: lambda a: a, 2: lambda a: a[:, ::-1], 3: lambda a: a[::-1, ::-1], 4: lambda a: a[::-1],
+               5: lambda a: a.transpose(1, 0, 2), 6: lambda a: np.rot90(a, -1),
+               7: lambda a: a[::-1, ::-1].transpose(1, 0, 2), 8: lambda a: np.rot90(a, 1)}
+
+
+def test_jpeg_exif_orientation_is_applied(tmp_path):
+    """Handles are picked on the image as viewers show it: a sideways-stored phone JPEG
+    (orientation 6) is read upright, like cv2.imread's default and PIL's exif_transpose."""
+    Image = pytest.importorskip("PIL.Image")
+    ImageOps = pytest.importorskip("PIL.ImageOps")
+    rng = np.random.default_rng(3)
+    stored = cv2.resize(rng.uniform(0, 255, (8, 20, 3)).astype(np.uint8), (100, 40))
+    stored[:10, :30] = (255, 0, 0)  # a corner that shows where the top left went
+    ref = None
+    for orientation in range(1, 9):
+        path = tmp_path / f"o{orientation}.jpg"
+        im = Image.fromarray(stored)
+        exif = im.getexif()
+        exif[0x0112] = orientation
+        im.save(path, exif=exif.tobytes(), quality=95)
+        got = read_image(path)
+        if ref is None:
+            ref = got  # the decoded stored pixels (orientation 1)
+        np.testing.assert_array_equal(got, _EXIF_TURNS[orientation](ref))
+        shown = np.asarray(ImageOps.exif_transpose(Image.open(path)).convert("RGB"))
+        assert np.abs(got.astype(int) - shown.astype(int)).max() <= 2
+
+
 def test_grey_panels_share_the_8_bit_range():
     import matplotlib
 
