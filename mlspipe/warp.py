@@ -636,7 +636,7 @@ def upsample(gx: FloatArray, gy: FloatArray, shape: tuple[int, int], step: int) 
     return map_x, map_y
 
 
-__all__.append("upsample")
+__all__ += ["upsample", "covering_map"]
 
 
 # --- backward maps ----------------------------------------------------------------------------
@@ -709,11 +709,16 @@ class ImageWarper:
         (default) does so while they take at most ``PRECOMPUTE_BYTES`` (coarse grids, the
         interactive case); for per-pixel grids of large images evaluating the map afresh
         at each update is faster than streaming hundreds of MB of coefficients.
+    margin : int, optional
+        Cells of the source grid outside the image on each side (``exact`` only, default
+        1). Output pixels beyond the deformed grid have no source position and take the
+        fill whatever the border mode; a wider margin lets a border mode other than
+        'constant' reach farther (:func:`warp_image` widens it until the output is covered).
     """
 
     def __init__(self, shape: Sequence[int], source: ArrayLike | None, *, method: str = "rigid",
                  alpha: float = 1.0, segments: ArrayLike | None = None, grid: int = 1, inverse: str = "exact",
-                 precompute: bool | str = "auto"):
+                 precompute: bool | str = "auto", margin: int = 1):
         if len(shape) < 2 or int(shape[0]) < 1 or int(shape[1]) < 1:
             raise ValueError(f"shape must be (H, W) with H, W >= 1, got {tuple(shape)}")
         self.shape = (int(shape[0]), int(shape[1]))
@@ -728,9 +733,12 @@ class ImageWarper:
         p, _, s, _ = check_handles(source, segments=segments, method=method)
         self.source, self.segments = p, s
         H, W = self.shape
+        if isinstance(margin, bool) or int(margin) != margin or margin < 1:
+            raise ValueError(f"margin must be an integer >= 1 (grid cells), got {margin!r}")
+        self.margin = int(margin)
         if inverse == "exact":
-            self.x = _axis(W, self.step, 1)
-            self.y = _axis(H, self.step, 1)
+            self.x = _axis(W, self.step, self.margin)
+            self.y = _axis(H, self.step, self.margin)
         else:
             self.x = _axis(W, self.step, 0)
             self.y = _axis(H, self.step, 0)
@@ -915,11 +923,11 @@ def remap(image: np.ndarray, bmap: BackwardMap, *, interpolation: str = "linear"
         Default 'linear'.
     border : {'constant', 'replicate', 'reflect', 'reflect101', 'wrap'}, optional
         How source positions outside the image are read (default 'constant': the fill).
-        With the ``exact`` inverse the map only has source positions up to one grid cell
-        outside the image (the grid's margin): output pixels beyond the deformed grid
-        are uncovered and take the fill whatever the border mode, so how much border
-        content shows depends on the grid step. ``swap`` has a source position for
-        every output pixel.
+        Pixels the map leaves uncovered take the fill whatever the border mode: an
+        ``exact`` map of :class:`ImageWarper` has source positions up to ``margin`` grid
+        cells outside the image; :func:`warp_image` (and ``mlspipe warp``) with another
+        mode use :func:`covering_map`, which widens the margin until every output pixel
+        is covered. ``swap`` maps every output pixel.
     fill : optional
         Colour of pixels outside the source image and of pixels no deformed triangle
         covers; see :func:`parse_fill`. Default: transparent for images with alpha, white
@@ -1010,7 +1018,35 @@ def warp_image(image: np.ndarray, source: ArrayLike | None, target: ArrayLike | 
     see there and :func:`remap` for the parameters.
     """
     image = np.asarray(image)
+    if inverse == "exact" and border != "constant":
+        bmap = covering_map(image.shape, source, target, method=method, alpha=alpha, segments=segments,
+                            target_segments=target_segments, grid=grid)
+        return remap(image, bmap, interpolation=interpolation, border=border, fill=fill)
     warper = ImageWarper(image.shape, source, method=method, alpha=alpha, segments=segments, grid=grid,
                          inverse=inverse)
     return warper.warp(image, target, target_segments=target_segments, interpolation=interpolation, border=border,
                        fill=fill)
+
+
+def covering_map(shape: Sequence[int], source: ArrayLike | None, target: ArrayLike | None, *, method: str = "rigid",
+                 alpha: float = 1.0, segments: ArrayLike | None = None, target_segments: ArrayLike | None = None,
+                 grid: int = 1) -> BackwardMap:
+    """The exact backward map with a source position at every output pixel, for border modes.
+
+    With the grid's usual margin of one cell, output pixels beyond the deformed grid have
+    no source position, so a border mode other than 'constant' would only show within one
+    cell of the image. The margin is widened (to 1/8, 1/4, 1/2 and 1 times the image's
+    larger side) until the deformed grid covers every output pixel; pixels still uncovered
+    then (far fold-overs) take the fill. One-shot: nothing is precomputed.
+    """
+    H, W = (int(s) for s in tuple(shape)[:2])
+    step = _check_step(grid)
+    side = max(H, W)
+    for px in (step, side / 8, side / 4, side / 2, side):
+        margin = max(1, -(-int(math.ceil(px)) // step))
+        warper = ImageWarper((H, W), source, method=method, alpha=alpha, segments=segments, grid=step,
+                             precompute=False, margin=margin)
+        bmap = warper.map(target, target_segments=target_segments)
+        if bmap.covered.all():
+            break
+    return bmap

@@ -609,6 +609,28 @@ def test_remap_rejects_bad_images(handles16):
         remap(np.zeros((20, 20, 2), np.uint8), bmap)
 
 
+@pytest.mark.parametrize("grid", [1, 5])
+@pytest.mark.parametrize("border", ["replicate", "reflect", "reflect101"])
+def test_border_modes_reach_every_pixel_with_the_exact_inverse(image, handles16, border, grid):
+    """An exact similarity that shrinks the image leaves a frame whose source lies far
+    outside it: with a border mode every pixel of it reads the border as cv2.warpAffine
+    does (1 grey level: both round to 1/32 px), whatever the grid step."""
+    p, _ = handles16
+    th, s = 0.35, 0.6
+    M = s * np.array([[np.cos(th), -np.sin(th)], [np.sin(th), np.cos(th)]])
+    b = np.array([60.0, 40.0])
+    h, w = image.shape[:2]
+    flag = {"replicate": cv2.BORDER_REPLICATE, "reflect": cv2.BORDER_REFLECT, "reflect101": cv2.BORDER_REFLECT_101}
+    ref = cv2.warpAffine(image, np.hstack([M, b[:, None]]), (w, h), flags=cv2.INTER_LINEAR, borderMode=flag[border])
+    out = warp_image(image, p, p @ M.T + b, method="similarity", grid=grid, border=border, fill="black")
+    assert np.abs(out.astype(int) - ref.astype(int)).max() <= 1
+    # with the warper's own margin of one cell the frame is mostly fill: what the widening is for
+    narrow = ImageWarper((h, w), p, method="similarity", grid=grid).map(p @ M.T + b)
+    assert narrow.covered.mean() < 0.9
+    with pytest.raises(ValueError, match="margin must be an integer >= 1"):
+        ImageWarper((h, w), p, margin=0)
+
+
 def test_a_grey_fill_is_opaque_on_an_image_with_alpha():
     from mlspipe.warp import parse_fill
 

@@ -36,8 +36,8 @@ def _add_remap_options(p: argparse.ArgumentParser) -> None:
                    help="cv2.remap interpolation (default linear)")
     p.add_argument("--border", choices=BORDERS, default="constant",
                    help="how source positions outside the image are read (default constant: the fill "
-                        "colour); with --inverse exact only within one grid cell of the image, farther "
-                        "pixels take the fill")
+                        "colour); with --inverse exact and another mode the grid is widened until every "
+                        "output pixel has a source position")
     p.add_argument("--fill", default="auto", help=_FILL_HELP)
 
 
@@ -126,7 +126,7 @@ def _warp_one(image, handles, args, method: str, path_handles: str, path_image: 
     import numpy as np
 
     from ..io import InputError
-    from ..warp import remap
+    from ..warp import covering_map, remap
 
     warper = _warper(path_handles, handles, image.shape, args, method, path_image)
     h, w = image.shape[:2]
@@ -138,7 +138,12 @@ def _warp_one(image, handles, args, method: str, path_handles: str, path_image: 
     with Timer(f"{method} MLS, {len(handles.source)} point + {len(handles.segments)} segment handle(s), "
                f"alpha={args.alpha:g}, grid step {args.grid}, {args.inverse} inverse, {w} x {h}"):
         try:
-            bmap = warper.map(handles.target, target_segments=handles.target_segments)
+            if args.inverse == "exact" and args.border != "constant":  # a source position at every pixel
+                bmap = covering_map(image.shape, handles.source, handles.target, method=method, alpha=args.alpha,
+                                    segments=handles.segments, target_segments=handles.target_segments,
+                                    grid=args.grid)
+            else:
+                bmap = warper.map(handles.target, target_segments=handles.target_segments)
         except ValueError as exc:
             if args.inverse == "swap":  # the targets are the reverse map's handles (named so by the warper)
                 raise InputError(path_handles, str(exc)) from None
