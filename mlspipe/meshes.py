@@ -79,7 +79,8 @@ class SmoothResult(NamedTuple):
         ``mean_edge``, ``undefined`` (vertices that stayed put because no sample
         was within reach), ``researched`` and ``relisted`` (queries searched again, and new
         local lists made without a search, :class:`mlspipe.mls.IMLSProjection`),
-        ``bias_correction``, ``method``.
+        ``bias_correction`` (as applied), ``method``; ``welded`` where vertices at one
+        position were merged for the computation (normals from the faces).
     """
 
     vertices: FloatArray
