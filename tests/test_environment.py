@@ -48,3 +48,31 @@ def test_openmp_threads_wait_passively_unless_the_user_chose():
     proc = subprocess.run([sys.executable, "-c", probe], capture_output=True, text=True, timeout=120, env=env)
     assert proc.returncode == 0, proc.stderr
     assert proc.stdout.split()[-1] == "active"
+
+
+_THREADS = """
+import sys
+import cv2, numba
+from mlspipe.cli import main
+rc = main(["--threads", "1", "warp", sys.argv[1], "--handles", sys.argv[2], "-o", sys.argv[3], "--grid", "5"])
+print(rc, numba.get_num_threads(), cv2.getNumThreads())
+"""
+
+
+def test_threads_option_limits_numba_and_opencv_even_with_a_cold_cache(tmp_path):
+    """``mlspipe --threads N`` (every Snakemake rule with ``threads:``) used to set
+    NUMBA_NUM_THREADS after numba's import: ignored with a warm compile cache, and with a
+    cold one (a fresh clone) the warp failed ("Cannot set NUMBA_NUM_THREADS ...")."""
+    import numpy as np
+
+    from mlspipe.io import Handles, write_handles, write_image
+
+    write_image(tmp_path / "i.png", np.full((40, 50, 3), 90, np.uint8))
+    p = np.array([[5.0, 5.0], [40.0, 8.0], [20.0, 30.0]])
+    write_handles(tmp_path / "h.json", Handles(p, p + 2.0, np.zeros((0, 2, 2)), np.zeros((0, 2, 2))))
+    env = dict(os.environ, NUMBA_CACHE_DIR=str(tmp_path / "cold-cache"))
+    env.pop("NUMBA_NUM_THREADS", None)
+    proc = subprocess.run([sys.executable, "-c", _THREADS, str(tmp_path / "i.png"), str(tmp_path / "h.json"),
+                           str(tmp_path / "o.png")], capture_output=True, text=True, timeout=600, env=env)
+    assert proc.returncode == 0, proc.stderr
+    assert proc.stdout.split()[-3:] == ["0", "1", "1"], proc.stdout + proc.stderr

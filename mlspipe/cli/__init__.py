@@ -99,6 +99,23 @@ def check_output_paths(args) -> None:
                     raise ValueError(f"{option} {value}: is the input {src}; inputs are never overwritten")
 
 
+def limit_threads(n: int) -> None:
+    """At most ``n`` threads for numba's kernels, OpenCV and the OpenMP libraries.
+
+    numba is imported by then (the parser imports the stages), and changing
+    ``NUMBA_NUM_THREADS`` after its import is ignored or, once its pool has started, an
+    error: its threads are limited with ``numba.set_num_threads``. OpenCV and the OpenMP
+    pools of PyMeshLab and Open3D read their variables when they start.
+    """
+    import numba
+
+    os.environ["OMP_NUM_THREADS"] = str(n)
+    os.environ["OPENCV_FOR_THREADS_NUM"] = str(n)
+    numba.set_num_threads(min(n, numba.config.NUMBA_NUM_THREADS))
+    if "cv2" in sys.modules:
+        sys.modules["cv2"].setNumThreads(n)
+
+
 def build_parser() -> argparse.ArgumentParser:
     import importlib
 
@@ -122,8 +139,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     if args.threads is not None:
         if args.threads < 1:
             parser.error(f"--threads must be >= 1, got {args.threads}")
-        for var in ("NUMBA_NUM_THREADS", "OMP_NUM_THREADS"):
-            os.environ[var] = str(args.threads)
+        limit_threads(args.threads)
     from ..io import InputError
 
     try:
