@@ -353,7 +353,14 @@ def plot_compare(path: PathType, rows: Sequence[dict], *, title: str | None = No
                 ax.text(v, yi, f" {v:.3g}", va="center", fontsize=7)
         ax.set_title(name, fontsize=10)
         if not key.endswith("_deg"):
+            from matplotlib.ticker import LogFormatterSciNotation, LogLocator, NullFormatter
+
             ax.set_xscale("log")
+            # labels at 1, 2 and 5 x 10^k only: within a decade matplotlib labels every minor
+            # tick, and the labels run into each other
+            ax.xaxis.set_major_locator(LogLocator(subs=(1.0, 2.0, 5.0)))
+            ax.xaxis.set_major_formatter(LogFormatterSciNotation(labelOnlyBase=False))
+            ax.xaxis.set_minor_formatter(NullFormatter())
         ax.grid(axis="x", alpha=0.3)
     axes[0].set_yticks(y, labels, fontsize=8)
     axes[0].invert_yaxis()

@@ -67,6 +67,30 @@ def test_dataset_needs_path_or_generator(tmp_path):
     assert proc.returncode != 0 and "exactly one of 'path' or 'generate'" in proc.stdout + proc.stderr
 
 
+@pytest.mark.parametrize("cfg, needle", [
+    ({"curves": {"datasets": {"my curve": {"generate": {"shape": "square", "n": 40}}}}}, "my curve"),
+    ({"curves": {"sigmas": [0.1, 0.1]}}, "non-unique"),
+    ({"meshes": {"datasets": {"c": {"source": "primitive:cube"}}}}, "primitive:cube"),
+    ({"warps": {"fill": "notacolour"}}, "config warps.fill: fill: 'notacolour' is not a colour"),
+])
+def test_config_values_that_would_fail_late_are_errors_up_front(tmp_path, cfg, needle):
+    """A name that cannot be a file name, a repeated sweep value, an unknown primitive or
+    fill colour stop the dry run with a message naming them, before any job."""
+    path = write_config(tmp_path / "c.yaml", cfg)
+    proc = snakemake("-n", "--configfile", path, "--directory", tmp_path, check=False)
+    out = proc.stdout + proc.stderr
+    assert proc.returncode != 0 and needle in out, out[-2000:]
+    assert "MissingInputException" not in out
+
+
+def test_mesh_sigmas_with_an_exponent_or_many_digits_are_planned_as_given(tmp_path):
+    cfg = write_config(tmp_path / "c.yaml", {"meshes": {"datasets": {"s": {"source": "primitive:sphere"}},
+                                                        "sigmas": [2e-5, 1.23456789], "iterations": [1],
+                                                        "auto": False}})
+    out = snakemake("-n", "--configfile", cfg, "--directory", tmp_path).stdout
+    assert "sigma~2e-05_iters~1" in out and "sigma~1.23456789_iters~1" in out
+
+
 def test_exercise_config_dry_run(shared_data):
     proc = snakemake("-n", "--cores", "1", "--configfile", REPO / "config" / "exercise.yaml",
                      "--config", f"shared_data={shared_data}")

@@ -5,12 +5,18 @@ from pathlib import Path
 from snakemake.utils import validate
 
 from mlspipe.meshes import default_method  # mlspipe is installed beside Snakemake (see below)
+from mlspipe.warp import parse_fill
 
 
 report: "../report/workflow.rst"
 
 
 validate(config, schema="../schemas/config.schema.yaml", set_default=True)
+# what a pattern cannot say, checked before any job runs (the same parser as mlspipe warp)
+try:
+    parse_fill(config["warps"]["fill"], 3)
+except ValueError as exc:
+    raise ValueError(f"config warps.fill: {exc}") from None
 
 # Rules call the `mlspipe` command installed beside the Python that runs Snakemake
 # (the project's .venv), even when that venv is not activated.
@@ -49,8 +55,10 @@ wildcard_constraints:
 
 
 def fmt(value):
-    """Number as it appears in file names: 0.1 -> '0.1', 1e-05 -> '1e-05'."""
-    return f"{float(value):g}"
+    """Number as it appears in file names: 0.1 -> '0.1', 1e-05 -> '1e-05'; all its digits
+    where %g would round it (1.23456789 stays, so the job runs the configured value)."""
+    short = f"{float(value):g}"
+    return short if float(short) == float(value) else repr(float(value))
 
 
 PROJECT = Path(workflow.basedir)
@@ -128,7 +136,7 @@ def curve_targets():
 
 wildcard_constraints:
     mesh=r"[A-Za-z0-9_.-]+",
-    msigma=r"auto|[0-9.]+",
+    msigma=r"auto|[0-9.eE+-]+",
     miters=r"auto|[0-9]+",
 
 

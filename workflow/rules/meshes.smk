@@ -4,7 +4,7 @@
 
 rule get_mesh:
     input:
-        mesh_source_input,
+        source=mesh_source_input,
     output:
         mesh=f"{RESULTS}/meshes/{{mesh}}/clean.{mesh_ext()}",
     params:
@@ -24,7 +24,7 @@ rule get_mesh:
 rule get_mesh_source:
     # only for datasets with a 'clean' file: their source is the noisy input itself
     input:
-        mesh_noisy_source_input,
+        source=mesh_noisy_source_input,
     output:
         mesh=f"{RESULTS}/meshes/{{mesh}}/source.{mesh_ext()}",
     params:
@@ -68,7 +68,9 @@ rule smooth_mesh:
     params:
         code=CODE_VERSION,
         args=smooth_args,
-        method=config["meshes"]["method"],
+        # the method this job runs (auto resolved per sweep point, as the CLI does), so that
+        # changing meshes.method reruns only the jobs whose method changes
+        method=lambda wc: smooth_method(wc.msigma),
         cutoff=config["meshes"]["cutoff"],
     threads: 2
     log:
@@ -110,6 +112,7 @@ rule render_smoothing:
         ),
         size=config["meshes"]["render"]["size"],
         view=mesh_view,
+        method=lambda wc: smooth_method(wc.msigma),  # for the caption
     log:
         f"{LOGS}/render_smoothing/{{mesh}}_sigma~{{msigma}}_iters~{{miters}}.log",
     benchmark:

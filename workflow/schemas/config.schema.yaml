@@ -28,12 +28,14 @@ properties:
         default:
           ellipse: {generate: {shape: ellipse, n: 120, noise: 0.01, seed: 1}}
         additionalProperties: {$ref: "#/$defs/curve_dataset"}
+        propertyNames: {pattern: "^[A-Za-z0-9_.-]+$", description: "Names become file names (letters, digits, _ . -)."}
         minProperties: 1
       sigmas:
         type: array
         description: Gaussian widths σ of the sweep, in the data's units.
         items: {type: number, exclusiveMinimum: 0}
         minItems: 1
+        uniqueItems: true
         default: [0.05, 0.1, 0.2]
       resolution:
         type: integer
@@ -68,15 +70,18 @@ properties:
           bunny with noise and a noisy sphere.
         default: {}
         additionalProperties: {$ref: "#/$defs/mesh_dataset"}
+        propertyNames: {pattern: "^[A-Za-z0-9_.-]+$", description: "Names become file names (letters, digits, _ . -)."}
       sigmas:
         type: array
         description: Gaussian widths σ of the sweep, in mean edge lengths of the input mesh.
         items: {type: number, exclusiveMinimum: 0}
+        uniqueItems: true
         default: [1.5, 2.5]
       iterations:
         type: array
         description: Projection iterations of the sweep (each combined with every σ).
         items: {type: integer, minimum: 0}
+        uniqueItems: true
         default: [5]
       auto:
         type: boolean
@@ -150,6 +155,7 @@ properties:
             generate: {kind: gingerbread}
             handles: {raise-arm: data/handles/ginger-raise-arm.json}
         additionalProperties: {$ref: "#/$defs/warp_image"}
+        propertyNames: {pattern: "^[A-Za-z0-9_.-]+$", description: "Names become file names (letters, digits, _ . -)."}
         minProperties: 1
       methods:
         type: array
@@ -327,6 +333,7 @@ $defs:
         type: array
         items: {type: number, exclusiveMinimum: 0}
         minItems: 1
+        uniqueItems: true
         description: σ values for this dataset (default curves.sigmas).
   mesh_dataset:
     type: object
@@ -335,6 +342,8 @@ $defs:
     properties:
       source:
         type: string
+        # a primitive must be one mlspipe draws; anything else is a pymeshlab name or a path
+        pattern: "^(?!primitive:)|^primitive:(sphere|torus|box)$"
         description: "pymeshlab:NAME, primitive:NAME (sphere, torus, box) or a mesh file ('{shared_data}' expands)."
       clean:
         type: string
@@ -352,10 +361,12 @@ $defs:
       sigmas:
         type: array
         items: {type: number, exclusiveMinimum: 0}
+        uniqueItems: true
         description: σ values in mean edge lengths for this mesh (default meshes.sigmas).
       iterations:
         type: array
         items: {type: integer, minimum: 0}
+        uniqueItems: true
         description: Iteration counts for this mesh (default meshes.iterations).
       auto: {type: boolean, description: Also run the automatic choice (default meshes.auto).}
       view:
