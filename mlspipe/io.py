@@ -581,14 +581,17 @@ def read_image(path: PathType) -> np.ndarray:
         raise InputError(path, f"unknown image format {path.suffix!r} (known: {', '.join(IMAGE_FORMATS)})")
     cv2 = require("cv2", "reading images")
     data = np.fromfile(path, dtype=np.uint8)
-    image = cv2.imdecode(data, cv2.IMREAD_UNCHANGED) if data.size else None
+    # IMREAD_UNCHANGED keeps alpha but ignores the EXIF orientation, which every viewer
+    # applies (a phone's portrait JPEG is stored sideways); the other flags apply it, so
+    # that handles picked on the image as shown land where they were picked. Formats
+    # without alpha are decoded once, with it; the others again where they had no alpha.
+    shown_flags = cv2.IMREAD_ANYDEPTH | cv2.IMREAD_ANYCOLOR
+    no_alpha = path.suffix.lower() in (".jpg", ".jpeg", ".bmp")
+    image = cv2.imdecode(data, shown_flags if no_alpha else cv2.IMREAD_UNCHANGED) if data.size else None
     if image is None:
         raise InputError(path, "not a readable image (OpenCV could not decode it)")
-    if image.ndim == 2 or image.shape[2] < 4:
-        # IMREAD_UNCHANGED ignores the EXIF orientation, which every viewer applies (a phone's
-        # portrait JPEG is stored sideways): without alpha, decode again with it applied, so
-        # that handles picked on the image as shown land where they were picked
-        shown = cv2.imdecode(data, cv2.IMREAD_ANYDEPTH | cv2.IMREAD_ANYCOLOR)
+    if not no_alpha and (image.ndim == 2 or image.shape[2] < 4):
+        shown = cv2.imdecode(data, shown_flags)
         if shown is not None and shown.dtype == image.dtype and shown.ndim == image.ndim:
             image = shown
     if image.dtype not in (np.uint8, np.uint16):

@@ -136,6 +136,8 @@ def like(mesh: Any, vertices: FloatArray, normals: FloatArray | None = None):
     """
     if isinstance(mesh, TriMesh):
         return TriMesh(vertices, mesh.faces.copy(), normals)
+    if isinstance(mesh, MeshArrays):
+        return MeshArrays(vertices, np.array(mesh.faces, np.int64).reshape(-1, 3), normals)
     if isinstance(mesh, tuple):
         out = (vertices, np.array(mesh[1], np.int64).reshape(-1, 3).copy())
         return out + ((normals,) if len(mesh) == 3 else ())
@@ -160,8 +162,12 @@ def like(mesh: Any, vertices: FloatArray, normals: FloatArray | None = None):
 # --- mesh quantities ----------------------------------------------------------------------
 
 def _is_mesh_object(obj: Any) -> bool:
-    """An Open3D, PyMeshLab or TriMesh mesh (not arrays or tuples, which stay arrays)."""
-    return isinstance(obj, TriMesh) or type(obj).__module__.startswith(("open3d", "pymeshlab"))
+    """A mesh :func:`as_arrays` takes, not a vertex array: an Open3D or PyMeshLab mesh, a
+    TriMesh or MeshArrays, or a ``(V, F)`` / ``(V, F, N)`` tuple whose first item is 2-D
+    (a tuple of points is vertices)."""
+    if isinstance(obj, (TriMesh, MeshArrays)) or type(obj).__module__.startswith(("open3d", "pymeshlab")):
+        return True
+    return isinstance(obj, tuple) and len(obj) in (2, 3) and np.ndim(obj[0]) == 2
 
 
 def _vertices_faces(vertices: Any, faces: Any) -> tuple[FloatArray, np.ndarray]:
@@ -439,17 +445,37 @@ def _relax_tangentially(vertices, faces, movable, *, rounds, weight, reproject):
 
 
 def _weld(v: FloatArray, f: np.ndarray) -> tuple[np.ndarray, np.ndarray] | None:
-    """Vertices at exactly the same position, merged: one vertex of each position (``rep``)
-    and every vertex's index among them (``v[rep][inverse] == v``), or None where all
-    positions differ."""
-    order = np.lexsort((v[:, 2], v[:, 1], v[:, 0]))
-    sv = v[order]
+    """Vertices of the faces at exactly the same position, merged: one vertex of each
+    position (``rep``) and every vertex's index among them (``v[rep][inverse] == v``), or
+    None where no two of them coincide. Unreferenced vertices are never merged (they stay
+    put and have no normal).
+
+    Equal positions have an equal 1-D key, so the common case (no duplicate) costs one sort
+    of floats; only keys that repeat are compared coordinate by coordinate.
+    """
+    used = np.zeros(len(v), bool)
+    used[f.ravel()] = True
+    idx = np.flatnonzero(used)
+    key = v[idx] @ np.array([1.0, 0.7548776662466927, 0.5698402909980532])  # any fixed mix
+    key.sort()
+    if not np.any(key[1:] == key[:-1]):
+        return None
+    sub = v[idx]
+    lex = np.lexsort((sub[:, 2], sub[:, 1], sub[:, 0]))
+    sv = sub[lex]
     first = np.r_[True, np.any(sv[1:] != sv[:-1], axis=1)]
     if first.all():
-        return None
+        return None  # only a coincidence of the keys
+    group = np.empty(len(idx), np.int64)
+    group[lex] = np.cumsum(first) - 1
+    ngroups = int(first.sum())
     inverse = np.empty(len(v), np.int64)
-    inverse[order] = np.cumsum(first) - 1
-    return order[first], inverse
+    inverse[idx] = group
+    inverse[~used] = ngroups + np.arange(int((~used).sum()))  # each its own, after the groups
+    rep = np.empty(ngroups + int((~used).sum()), np.int64)
+    rep[group] = idx
+    rep[ngroups:] = np.flatnonzero(~used)
+    return rep, inverse
 
 
 def _file_normals(normals: ArrayLike, v: FloatArray, f: np.ndarray) -> tuple[FloatArray, np.ndarray]:

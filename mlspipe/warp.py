@@ -713,7 +713,8 @@ class ImageWarper:
         Cells of the source grid outside the image on each side (``exact`` only, default
         1). Output pixels beyond the deformed grid have no source position and take the
         fill whatever the border mode; a wider margin lets a border mode other than
-        'constant' reach farther (:func:`warp_image` widens it until the output is covered).
+        'constant' reach farther (:func:`warp_image` covers the output with
+        :func:`covering_map`).
     """
 
     def __init__(self, shape: Sequence[int], source: ArrayLike | None, *, method: str = "rigid",
@@ -926,8 +927,8 @@ def remap(image: np.ndarray, bmap: BackwardMap, *, interpolation: str = "linear"
         Pixels the map leaves uncovered take the fill whatever the border mode: an
         ``exact`` map of :class:`ImageWarper` has source positions up to ``margin`` grid
         cells outside the image; :func:`warp_image` (and ``mlspipe warp``) with another
-        mode use :func:`covering_map`, which widens the margin until every output pixel
-        is covered. ``swap`` maps every output pixel.
+        mode use :func:`covering_map`, which gives the pixels beyond it source positions
+        from a coarse grid with a wide margin. ``swap`` maps every output pixel.
     fill : optional
         Colour of pixels outside the source image and of pixels no deformed triangle
         covers; see :func:`parse_fill`. Default: transparent for images with alpha, white
@@ -1035,18 +1036,32 @@ def covering_map(shape: Sequence[int], source: ArrayLike | None, target: ArrayLi
 
     With the grid's usual margin of one cell, output pixels beyond the deformed grid have
     no source position, so a border mode other than 'constant' would only show within one
-    cell of the image. The margin is widened (to 1/8, 1/4, 1/2 and 1 times the image's
-    larger side) until the deformed grid covers every output pixel; pixels still uncovered
-    then (far fold-overs) take the fill. One-shot: nothing is precomputed.
+    cell of the image. Those pixels take their source position from a second exact map on
+    a coarse grid (step ``max(grid, side / 64)``, ``side`` the larger image side) whose
+    margin is widened, 1/2, 1, 2, ... up to 64 times ``side`` around the image, until it
+    covers them: far from the image the map is smooth, so the coarse grid costs little
+    accuracy there, and at most about 1.7M nodes. Pixels still uncovered (a shrink by more
+    than about 1/129, or fold-overs) take the fill. One-shot: nothing is precomputed.
     """
     H, W = (int(s) for s in tuple(shape)[:2])
     step = _check_step(grid)
+    kw = dict(method=method, alpha=alpha, segments=segments, precompute=False)
+    bmap = ImageWarper((H, W), source, grid=step, **kw).map(target, target_segments=target_segments)
+    missing = ~bmap.covered
+    if not missing.any():
+        return bmap
     side = max(H, W)
-    for px in (step, side / 8, side / 4, side / 2, side):
-        margin = max(1, -(-int(math.ceil(px)) // step))
-        warper = ImageWarper((H, W), source, method=method, alpha=alpha, segments=segments, grid=step,
-                             precompute=False, margin=margin)
-        bmap = warper.map(target, target_segments=target_segments)
-        if bmap.covered.all():
+    coarse_step = max(step, -(-side // 64))
+    factor = 0.5
+    while True:
+        margin = max(1, int(math.ceil(factor * side / coarse_step)))
+        coarse = ImageWarper((H, W), source, grid=coarse_step, margin=margin, **kw).map(
+            target, target_segments=target_segments)
+        if coarse.covered[missing].all() or factor >= 64:
             break
+        factor *= 2
+    take = missing & coarse.covered
+    for mine, theirs in ((bmap.map_x, coarse.map_x), (bmap.map_y, coarse.map_y), (bmap.count, coarse.count),
+                         (bmap.flipped, coarse.flipped)):
+        mine[take] = theirs[take]
     return bmap

@@ -107,6 +107,8 @@ def test_bad_input_gives_one_line_and_no_output(tmp_path, args, message):
      "is the input"),
     (["warp", "{d}/i.png", "--handles", "{d}/h.json", "-o", "{d}/i.png", "--method", "rigid"], "is the input"),
     (["warp", "{d}/i.png", "--handles", "{d}/h.json", "-o", "{d}", "--method", "rigid"], "is a directory"),
+    (["compare", "{d}/s.off", "--meshlab", "", "-o", "{d}/t.json"], "--json {d}/t.json: the same file as -o"),
+    (["compare", "{d}/s.off", "--meshlab", "", "-o", "{d}/t.png"], "--chart {d}/t.png: the same file as -o"),
 ])
 def test_outputs_are_checked_before_any_work(tmp_path, args, message):
     """An output that is an input, collides with another output or cannot be written in its
@@ -126,6 +128,19 @@ def test_outputs_are_checked_before_any_work(tmp_path, args, message):
     lines = proc.stderr.strip().splitlines()
     assert len(lines) == 1 and "error:" in lines[0] and message.format(d=tmp_path) in lines[0], proc.stderr
     assert {p.name: p.read_bytes() for p in tmp_path.iterdir()} == before
+
+
+def test_an_input_path_with_an_equals_sign_is_only_that_path(tmp_path):
+    """Only LABEL=PATH options are split at '=': 'noise=1.off' is a file name, and writing
+    1.off beside it (twice) overwrites no input."""
+    from mlspipe.io import write_mesh
+    from mlspipe.meshes import make_primitive
+
+    m = make_primitive("sphere", resolution=8)
+    write_mesh(tmp_path / "noise=1.off", m.vertices, m.faces)
+    for _ in range(2):
+        run_cli("add-noise", tmp_path / "noise=1.off", "-o", tmp_path / "1.off", "--level", "0.01")
+    assert (tmp_path / "1.off").exists()
 
 
 def test_usage_errors_exit_nonzero(tmp_path):

@@ -296,6 +296,15 @@ def test_a_triangle_soup_is_smoothed_like_its_welded_mesh():
     # with the file's normals each copy keeps its own (split normals at a crease stay split)
     n = np.tile([0.0, 0.0, 1.0], (len(soup_v), 1))
     assert "welded" not in smooth_arrays(soup_v, soup_f, n, sigma=0.2).info
+    # an unreferenced vertex on a referenced one's position is not merged: it stays put
+    extra = np.vstack([v, v[:1]])
+    res = smooth_arrays(extra, f)
+    assert "welded" not in res.info
+    np.testing.assert_array_equal(res.vertices[-1], v[0])
+    np.testing.assert_array_equal(res.normals[-1], 0.0)
+    soup_extra = smooth_arrays(np.vstack([soup_v, v[:1]]), soup_f)
+    np.testing.assert_array_equal(soup_extra.vertices[-1], v[0])
+    np.testing.assert_allclose(soup_extra.vertices[:-1], smooth_arrays(v, f).vertices[f.ravel()], atol=1e-12)
 
 
 def test_zero_iterations_leave_the_mesh_unchanged_in_every_mode():
@@ -487,6 +496,11 @@ def test_mesh_quantities_noise_and_comparison_take_open3d_and_pymeshlab_meshes()
     np.testing.assert_array_equal(np.asarray(o3_noisy.vertices), want)
     np.testing.assert_array_equal(np.asarray(o3_noisy.triangles), f)
     np.testing.assert_array_equal(np.asarray(o3m.vertices), v)  # input untouched
+    for own in (clean, (v, f)):  # the library's own mesh kinds come back as they went in
+        back = add_noise(own, 0.01, seed=3)
+        assert type(back) is type(own)
+        np.testing.assert_array_equal(back[0], want)
+        np.testing.assert_array_equal(back[1], f)
     pm_noisy = add_noise(pmm, 0.01, seed=3)
     assert isinstance(pm_noisy, ml.Mesh)
     np.testing.assert_array_equal(pm_noisy.vertex_matrix(), want)
@@ -574,6 +588,9 @@ def test_cli_smooth_bad_input(tmp_path, content, needle):
     ("OFF\n3 1 0\n0 0 0\n1 0 0\n2 0 0\n3 0 1 2\n", ["smooth"], "no vertex has a usable normal"),
     ("OFF\n3 1 0\n1 1 1\n1 1 1\n1 1 1\n3 0 1 2\n", ["smooth", "--sigma-edges", "2"], "all edges have zero length"),
     ("OFF\n3 1 0\n1 1 1\n1 1 1\n1 1 1\n3 0 1 2\n", ["render"], "no face of non-zero area"),
+    # a content error whose message starts with a parameter's name still names the file
+    ("OFF\n3 1 0\n1 1 1\n1 1 1\n1 1 1\n3 0 1 2\n", ["smooth", "--sigma", "0.5", "--normals", "smoothed"],
+     "need an edge length scale"),
 ])
 def test_mesh_content_errors_name_the_file(tmp_path, content, args, needle):
     src = tmp_path / "degenerate.off"

@@ -610,13 +610,14 @@ def test_remap_rejects_bad_images(handles16):
 
 
 @pytest.mark.parametrize("grid", [1, 5])
-@pytest.mark.parametrize("border", ["replicate", "reflect", "reflect101"])
-def test_border_modes_reach_every_pixel_with_the_exact_inverse(image, handles16, border, grid):
+@pytest.mark.parametrize("border, s", [("replicate", 0.6), ("reflect", 0.6), ("reflect101", 0.6),
+                                       ("replicate", 0.2), ("reflect", 0.2)])
+def test_border_modes_reach_every_pixel_with_the_exact_inverse(image, handles16, border, s, grid):
     """An exact similarity that shrinks the image leaves a frame whose source lies far
     outside it: with a border mode every pixel of it reads the border as cv2.warpAffine
     does (1 grey level: both round to 1/32 px), whatever the grid step."""
     p, _ = handles16
-    th, s = 0.35, 0.6
+    th = 0.35
     M = s * np.array([[np.cos(th), -np.sin(th)], [np.sin(th), np.cos(th)]])
     b = np.array([60.0, 40.0])
     h, w = image.shape[:2]

@@ -55,9 +55,11 @@ def check_figure_format(path, option: str) -> None:
 
 #: argparse destinations that name files a command writes, and their options.
 _OUTPUTS = {"output": "-o", "info": "--info", "json": "--json", "chart": "--chart"}
-#: ... and files it reads (for LABEL=PATH and METHOD=PATH specs, the part after "=").
+#: ... and files it reads.
 _INPUTS = ("points", "field", "fields", "source", "mesh", "input", "clean", "result", "meshes", "error_of", "image",
            "handles", "warped")
+#: Inputs given as LABEL=PATH or METHOD=PATH (the path may be the part after "=").
+_SPEC_INPUTS = ("result", "warped")
 
 
 def _values(value) -> list[str]:
@@ -76,7 +78,8 @@ def check_output_paths(args) -> None:
     inputs = []
     for dest in _INPUTS:
         for value in _values(getattr(args, dest, None)):
-            inputs += [c for c in {value, value.partition("=")[2]} if c and os.path.isfile(c)]
+            names = {value, value.partition("=")[2]} if dest in _SPEC_INPUTS else {value}
+            inputs += [c for c in names if c and os.path.isfile(c)]
     seen: dict[str, str] = {}
     for dest, option in _OUTPUTS.items():
         for value in _values(getattr(args, dest, None)):

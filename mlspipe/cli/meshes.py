@@ -9,6 +9,7 @@ from __future__ import annotations
 import argparse
 import json
 import logging
+import os
 from pathlib import Path
 
 from . import Timer, check_figure_format
@@ -195,13 +196,16 @@ def _not_a_directory(path, option: str) -> None:
 
 
 def _option_or_file_error(args, exc: ValueError) -> Exception:
-    """A library error about a parameter names its option (``sigma must ...`` -> ``--sigma
-    must ...``); any other is about the mesh's content and names the file."""
+    """A library error about a parameter names its option (``sigma must ...`` or ``sigma:
+    ...`` -> ``--sigma ...``); any other is about the mesh's content and names the file
+    (``normals 'smoothed' need an edge length scale ...``)."""
     from ..io import InputError
 
     msg = str(exc)
-    first = msg.split(maxsplit=1)[0].rstrip(":") if msg else ""
-    if first.isidentifier() and hasattr(args, first):
+    words = msg.split(maxsplit=2)
+    first = words[0].rstrip(":") if words else ""
+    about_option = len(words) > 1 and (words[0].endswith(":") or words[1] == "must")
+    if about_option and first.isidentifier() and hasattr(args, first):
         return ValueError(f"--{first.replace('_', '-')}{msg[len(first):]}")
     return InputError(args.mesh, msg)
 
@@ -288,8 +292,13 @@ def run_compare(args) -> int:
     out = Path(args.output)
     json_path = Path(args.json) if args.json else out.with_suffix(".json")
     chart = Path(args.chart) if args.chart else out.with_suffix(".png")
+    seen = {}
     for path, option in ((out, "-o"), (json_path, "--json"), (chart, "--chart")):
         _not_a_directory(path, option)
+        key = os.path.realpath(path)
+        if key in seen:  # the defaults of --json and --chart come from -o's name
+            raise ValueError(f"{option} {path}: the same file as {seen[key]} (give --json and --chart)")
+        seen[key] = f"{option} {path}"
     check_figure_format(chart, "--chart")
     inp = read_mesh(args.input)
     clean = read_mesh(args.clean) if args.clean else None
