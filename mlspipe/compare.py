@@ -110,10 +110,10 @@ def compare_meshes(vertices, faces: np.ndarray | None = None, results: dict | No
         The noise-free mesh (same faces as the input): the reference of every row. Without
         it the input is the reference.
     """
-    from .meshes import _vertices_faces, as_arrays
+    from .meshes import _is_mesh_object, _vertices_faces, as_arrays
 
     vertices, faces = _vertices_faces(vertices, faces)
-    if clean is not None and not isinstance(clean, (np.ndarray, list)):
+    if _is_mesh_object(clean):
         clean = as_arrays(clean).vertices
     ref = vertices if clean is None else np.asarray(clean, np.float64)
     if ref.shape != vertices.shape:
@@ -130,10 +130,8 @@ def compare_meshes(vertices, faces: np.ndarray | None = None, results: dict | No
         rows.append(dict(method=label, seconds=dt, **mesh_metrics(out, ref, faces)))
         log.info("%s: %.2f s", label, dt)
     for label, out in results.items():
-        if isinstance(out, (np.ndarray, list)):
-            out_v, out_f = out, None
-        else:  # (vertices, faces), TriMesh, Open3D or PyMeshLab
-            out_v, out_f = as_arrays(out)[:2]
+        # vertices with the input's faces, or a (vertices, faces) pair, TriMesh, Open3D or PyMeshLab mesh
+        out_v, out_f = as_arrays(out)[:2] if _is_mesh_object(out) else (out, None)
         rows.append(dict(method=label, seconds=float("nan"),
                          **mesh_metrics(np.asarray(out_v, np.float64), ref, faces, out_faces=out_f)))
         if rows[-1]["vertex_rms"] is None:

@@ -174,7 +174,7 @@ def _vertices_faces(vertices: Any, faces: Any) -> tuple[FloatArray, np.ndarray]:
     """``(vertices, faces)`` as arrays; with ``faces`` None, ``vertices`` is any mesh that
     :func:`as_arrays` takes."""
     if faces is None:
-        if isinstance(vertices, np.ndarray) or isinstance(vertices, list):
+        if not _is_mesh_object(vertices):
             raise ValueError("faces: required when vertices is an array (or pass a mesh object alone)")
         m = as_arrays(vertices)
         return m.vertices, m.faces
@@ -444,6 +444,16 @@ def _relax_tangentially(vertices, faces, movable, *, rounds, weight, reproject):
     return out
 
 
+def _normal_source(normal_mode: str, *, automatic: bool, has_file: bool) -> str:
+    """What defines f's normals: ``normal_mode``, with 'auto' resolved ('refined' in the
+    automatic mode, else the file's normals if the mesh has them, else the faces')."""
+    if normal_mode != "auto":
+        return normal_mode
+    if automatic:
+        return "refined"
+    return "file" if has_file else "faces"
+
+
 def _weld(v: FloatArray, f: np.ndarray) -> tuple[np.ndarray, np.ndarray] | None:
     """Vertices of the faces at exactly the same position, merged: one vertex of each
     position (``rep``) and every vertex's index among them (``v[rep][inverse] == v``), or
@@ -506,7 +516,7 @@ def _smooth_rimls(v, f, normals, *, sigma, iterations, normal_mode, cutoff, prog
         raise ValueError("bias_correction is an IMLS/APSS option; RIMLS keeps sharp features without it")
     if normal_mode not in ("auto", "file", "faces"):
         raise ValueError(f"method 'rimls' takes normals 'auto', 'file' or 'faces', got {normal_mode!r}")
-    mode = ("file" if normals is not None else "faces") if normal_mode == "auto" else normal_mode
+    mode = _normal_source(normal_mode, automatic=False, has_file=normals is not None)
     if mode == "file":
         if normals is None:
             raise ValueError("normals 'file' asked for, but the mesh has no vertex normals")
@@ -616,15 +626,12 @@ def smooth_arrays(vertices: ArrayLike, faces: ArrayLike, normals: ArrayLike | No
         raise ValueError(f"normal_mode must be one of {', '.join(NORMAL_MODES)}, got {normal_mode!r}")
     project = METHODS[method]
     has_file = normals is not None
+    mode = _normal_source(normal_mode, automatic=sigma is None and method != "rimls", has_file=has_file)
     # normals from the faces (not the file's): a vertex that shares its position with another
     # (a triangle soup, a seam) is one point of the surface, so the mesh-based steps (scale,
     # normals, their diffusion, the relaxation) see the faces around it all; a soup's
     # triangles would otherwise each be a separate patch, and the relaxation shrinks them
-    if normal_mode == "auto":
-        from_faces = not has_file if (sigma is not None or method == "rimls") else True
-    else:
-        from_faces = normal_mode in ("faces", "smoothed", "refined")
-    welded = _weld(v, f) if from_faces and f.size else None
+    welded = _weld(v, f) if mode != "file" and f.size else None
     if welded is not None:
         rep, inverse = welded
         log.info("%d vertices share their position with another: each position is smoothed as one vertex",
@@ -642,13 +649,9 @@ def smooth_arrays(vertices: ArrayLike, faces: ArrayLike, normals: ArrayLike | No
         if e is None:
             raise ValueError("a mesh without faces (or with only zero-length edges) needs an explicit sigma")
         sigma = SIGMA_EDGES * e
-        iterations = ITERATIONS if iterations is None else iterations
-        mode = "refined" if normal_mode == "auto" else normal_mode
     else:
         sigma = positive(sigma, "sigma")
-        iterations = ITERATIONS if iterations is None else iterations
-        mode = ("file" if has_file else "faces") if normal_mode == "auto" else normal_mode
-    iterations = int(iterations)
+    iterations = int(ITERATIONS if iterations is None else iterations)
     if iterations < 0:
         raise ValueError(f"iterations must be >= 0, got {iterations}")
     if bias_correction is None:

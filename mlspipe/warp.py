@@ -88,6 +88,18 @@ def _as_handles(value, name: str) -> FloatArray:
     return as_points(arr, name, dims=(2,))
 
 
+def _first_duplicate(rows: np.ndarray) -> tuple[int, int] | None:
+    """The indices (i < j) of two equal rows of a 2-D array, or None if all rows differ."""
+    if len(rows) < 2:
+        return None
+    order = np.lexsort(rows.T[::-1])
+    same = np.flatnonzero(np.all(rows[order[1:]] == rows[order[:-1]], axis=1))
+    if not same.size:
+        return None
+    i, j = sorted((int(order[same[0]]), int(order[same[0] + 1])))
+    return i, j
+
+
 def check_handles(source: ArrayLike | None, target: ArrayLike | None = None, *,
                   segments: ArrayLike | None = None, target_segments: ArrayLike | None = None,
                   method: str = "rigid") -> tuple[FloatArray, FloatArray | None, FloatArray, FloatArray | None]:
@@ -130,27 +142,21 @@ def check_handles(source: ArrayLike | None, target: ArrayLike | None = None, *,
         raise ValueError(f"target_segments must have the shape of segments, {s.shape}, got {t.shape}")
     if len(p) + len(s) == 0:
         raise ValueError("source: no handles (give point handles, segments, or both)")
-    # duplicates among point handles
-    if len(p) > 1:
-        order = np.lexsort((p[:, 1], p[:, 0]))
-        same = np.flatnonzero(np.all(p[order[1:]] == p[order[:-1]], axis=1))
-        if same.size:
-            i, j = sorted((int(order[same[0]]), int(order[same[0] + 1])))
-            raise ValueError(f"source handles {i} and {j} coincide at {p[i].tolist()} (each source position "
-                             f"may carry one handle)")
+    pair = _first_duplicate(p)
+    if pair:
+        i, j = pair
+        raise ValueError(f"source handles {i} and {j} coincide at {p[i].tolist()} (each source position "
+                         f"may carry one handle)")
     if len(s):
         length = np.linalg.norm(s[:, 1] - s[:, 0], axis=1)
         zero = np.flatnonzero(length == 0)
         if zero.size:
             raise ValueError(f"segments: segment {zero[0]} has zero length (both ends at {s[zero[0], 0].tolist()})")
-        # duplicates among segments (the same two ends, in either order)
-        key = np.where((s[:, 0, 0] < s[:, 1, 0]) | ((s[:, 0, 0] == s[:, 1, 0]) & (s[:, 0, 1] <= s[:, 1, 1])),
-                       0, 1)
-        canon = np.stack([s[np.arange(len(s)), key], s[np.arange(len(s)), 1 - key]], axis=1).reshape(-1, 4)
-        order = np.lexsort(canon.T[::-1])
-        same = np.flatnonzero(np.all(canon[order[1:]] == canon[order[:-1]], axis=1))
-        if same.size:
-            i, j = sorted((int(order[same[0]]), int(order[same[0] + 1])))
+        # the same two ends in either order: each segment with its lexicographically smaller end first
+        flip = (s[:, 0, 0] > s[:, 1, 0]) | ((s[:, 0, 0] == s[:, 1, 0]) & (s[:, 0, 1] > s[:, 1, 1]))
+        pair = _first_duplicate(np.where(flip[:, None, None], s[:, ::-1], s).reshape(-1, 4))
+        if pair:
+            i, j = pair
             raise ValueError(f"segments: segments {i} and {j} coincide, from {s[i, 0].tolist()} to "
                              f"{s[i, 1].tolist()} (each source segment may carry one handle)")
         if len(p):
@@ -1019,20 +1025,18 @@ def warp_image(image: np.ndarray, source: ArrayLike | None, target: ArrayLike | 
     see there and :func:`remap` for the parameters.
     """
     image = np.asarray(image)
-    if inverse == "exact" and border != "constant":
-        bmap = covering_map(image.shape, source, target, method=method, alpha=alpha, segments=segments,
-                            target_segments=target_segments, grid=grid)
-        return remap(image, bmap, interpolation=interpolation, border=border, fill=fill)
     warper = ImageWarper(image.shape, source, method=method, alpha=alpha, segments=segments, grid=grid,
                          inverse=inverse)
+    if inverse == "exact" and border != "constant":
+        bmap = covering_map(warper, target, target_segments=target_segments)
+        return remap(image, bmap, interpolation=interpolation, border=border, fill=fill)
     return warper.warp(image, target, target_segments=target_segments, interpolation=interpolation, border=border,
                        fill=fill)
 
 
-def covering_map(shape: Sequence[int], source: ArrayLike | None, target: ArrayLike | None, *, method: str = "rigid",
-                 alpha: float = 1.0, segments: ArrayLike | None = None, target_segments: ArrayLike | None = None,
-                 grid: int = 1) -> BackwardMap:
-    """The exact backward map with a source position at every output pixel, for border modes.
+def covering_map(warper: ImageWarper, target: ArrayLike | None, *,
+                 target_segments: ArrayLike | None = None) -> BackwardMap:
+    """The exact backward map of ``warper`` with a source position at every output pixel, for border modes.
 
     With the grid's usual margin of one cell, output pixels beyond the deformed grid have
     no source position, so a border mode other than 'constant' would only show within one
@@ -1041,21 +1045,23 @@ def covering_map(shape: Sequence[int], source: ArrayLike | None, target: ArrayLi
     margin is widened, 1/2, 1, 2, ... up to 64 times ``side`` around the image, until it
     covers them: far from the image the map is smooth, so the coarse grid costs little
     accuracy there, and at most about 1.7M nodes. Pixels still uncovered (a shrink by more
-    than about 1/129, or fold-overs) take the fill. One-shot: nothing is precomputed.
+    than about 1/129, or fold-overs) take the fill. The coarse maps are made afresh at each
+    call (their margin depends on the targets).
     """
-    H, W = (int(s) for s in tuple(shape)[:2])
-    step = _check_step(grid)
-    kw = dict(method=method, alpha=alpha, segments=segments, precompute=False)
-    bmap = ImageWarper((H, W), source, grid=step, **kw).map(target, target_segments=target_segments)
+    if warper.inverse != "exact":
+        raise ValueError("warper: covering_map needs an exact-inverse warper (swap maps every pixel)")
+    bmap = warper.map(target, target_segments=target_segments)
     missing = ~bmap.covered
     if not missing.any():
         return bmap
+    H, W = warper.shape
     side = max(H, W)
-    coarse_step = max(step, -(-side // 64))
+    coarse_step = max(warper.step, -(-side // 64))
+    kw = dict(method=warper.method, alpha=warper.alpha, segments=warper.segments, precompute=False)
     factor = 0.5
     while True:
         margin = max(1, int(math.ceil(factor * side / coarse_step)))
-        coarse = ImageWarper((H, W), source, grid=coarse_step, margin=margin, **kw).map(
+        coarse = ImageWarper((H, W), warper.source, grid=coarse_step, margin=margin, **kw).map(
             target, target_segments=target_segments)
         if coarse.covered[missing].all() or factor >= 64:
             break

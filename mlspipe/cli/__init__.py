@@ -68,38 +68,48 @@ def _values(value) -> list[str]:
     return [str(v) for v in value] if isinstance(value, (list, tuple)) else [str(value)]
 
 
-def check_output_paths(args) -> None:
-    """Every output is checked before any work, so that a bad one leaves nothing behind:
-    not a directory, inside a directory that exists or can be made and is writable, not
-    the same file as another output, and not one of the inputs (inputs are never
-    overwritten)."""
-    from pathlib import Path
-
+def input_files(args) -> list[str]:
+    """The existing files a command's arguments name as inputs."""
     inputs = []
     for dest in _INPUTS:
         for value in _values(getattr(args, dest, None)):
             names = {value, value.partition("=")[2]} if dest in _SPEC_INPUTS else {value}
             inputs += [c for c in names if c and os.path.isfile(c)]
+    return inputs
+
+
+def check_output_paths(args) -> None:
+    """The outputs named on the command line, checked by :func:`check_outputs`."""
+    check_outputs([(option, value) for dest, option in _OUTPUTS.items()
+                   for value in _values(getattr(args, dest, None))], input_files(args))
+
+
+def check_outputs(outputs, inputs) -> None:
+    """Outputs ``(option, path)`` checked before any work, so that a bad one leaves nothing
+    behind: not a directory, inside a directory that exists or can be made and is
+    writable, not the same file as another output, and not one of ``inputs`` (inputs are
+    never overwritten)."""
+    from pathlib import Path
+
     seen: dict[str, str] = {}
-    for dest, option in _OUTPUTS.items():
-        for value in _values(getattr(args, dest, None)):
-            path = Path(value)
-            if path.is_dir():
-                raise ValueError(f"{option} {value}: is a directory")
-            parent = path.absolute().parent
-            while not parent.exists():
-                parent = parent.parent
-            if not parent.is_dir():
-                raise ValueError(f"{option} {value}: {parent} is not a directory")
-            if not os.access(parent, os.W_OK | os.X_OK):
-                raise ValueError(f"{option} {value}: cannot write in {parent}")
-            key = os.path.realpath(path)
-            if key in seen:
-                raise ValueError(f"{option} {value}: the same file as {seen[key]}")
-            seen[key] = f"{option} {value}"
-            for src in inputs:
-                if os.path.realpath(src) == key or (path.exists() and os.path.samefile(src, path)):
-                    raise ValueError(f"{option} {value}: is the input {src}; inputs are never overwritten")
+    for option, value in outputs:
+        path = Path(value)
+        if path.is_dir():
+            raise ValueError(f"{option} {value}: is a directory")
+        parent = path.absolute().parent
+        while not parent.exists():
+            parent = parent.parent
+        if not parent.is_dir():
+            raise ValueError(f"{option} {value}: {parent} is not a directory")
+        if not os.access(parent, os.W_OK | os.X_OK):
+            raise ValueError(f"{option} {value}: cannot write in {parent}")
+        key = os.path.realpath(path)
+        if key in seen:
+            raise ValueError(f"{option} {value}: the same file as {seen[key]}")
+        seen[key] = f"{option} {value}"
+        for src in inputs:
+            if os.path.realpath(src) == key or (path.exists() and os.path.samefile(src, path)):
+                raise ValueError(f"{option} {value}: is the input {src}; inputs are never overwritten")
 
 
 def limit_threads(n: int) -> None:

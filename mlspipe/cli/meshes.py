@@ -9,10 +9,9 @@ from __future__ import annotations
 import argparse
 import json
 import logging
-import os
 from pathlib import Path
 
-from . import Timer, check_figure_format
+from . import Timer, check_figure_format, check_outputs, input_files
 from .rimls_options import add_rimls_options, rimls_kwargs
 
 log = logging.getLogger("mlspipe")
@@ -187,14 +186,6 @@ def run_add_noise(args) -> int:
     return 0
 
 
-def _not_a_directory(path, option: str) -> None:
-    """An output that names an existing directory fails only after the work is done, with
-    the other outputs already written: refuse it up front (the outputs named on the command
-    line are checked by :func:`mlspipe.cli.check_output_paths`; this is for derived ones)."""
-    if path is not None and Path(path).is_dir():
-        raise ValueError(f"{option} {path}: is a directory")
-
-
 def _option_or_file_error(args, exc: ValueError) -> Exception:
     """A library error about a parameter names its option (``sigma must ...`` or ``sigma:
     ...`` -> ``--sigma ...``); any other is about the mesh's content and names the file
@@ -292,13 +283,8 @@ def run_compare(args) -> int:
     out = Path(args.output)
     json_path = Path(args.json) if args.json else out.with_suffix(".json")
     chart = Path(args.chart) if args.chart else out.with_suffix(".png")
-    seen = {}
-    for path, option in ((out, "-o"), (json_path, "--json"), (chart, "--chart")):
-        _not_a_directory(path, option)
-        key = os.path.realpath(path)
-        if key in seen:  # the defaults of --json and --chart come from -o's name
-            raise ValueError(f"{option} {path}: the same file as {seen[key]} (give --json and --chart)")
-        seen[key] = f"{option} {path}"
+    # the defaults of --json and --chart come from -o's name: checked like the named outputs
+    check_outputs([("-o", out), ("--json", json_path), ("--chart", chart)], input_files(args))
     check_figure_format(chart, "--chart")
     inp = read_mesh(args.input)
     clean = read_mesh(args.clean) if args.clean else None

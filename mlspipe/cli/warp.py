@@ -139,9 +139,7 @@ def _warp_one(image, handles, args, method: str, path_handles: str, path_image: 
                f"alpha={args.alpha:g}, grid step {args.grid}, {args.inverse} inverse, {w} x {h}"):
         try:
             if args.inverse == "exact" and args.border != "constant":  # a source position at every pixel
-                bmap = covering_map(image.shape, handles.source, handles.target, method=method, alpha=args.alpha,
-                                    segments=handles.segments, target_segments=handles.target_segments,
-                                    grid=args.grid)
+                bmap = covering_map(warper, handles.target, target_segments=handles.target_segments)
             else:
                 bmap = warper.map(handles.target, target_segments=handles.target_segments)
         except ValueError as exc:
