@@ -31,7 +31,8 @@ import numpy as np
 
 from _common import core_probe
 from mlspipe.kernels.deform import deform
-from mlspipe.warp import ImageWarper, _axis, exact_inverse, upsample
+from mlspipe.warp import BackwardMap, ImageWarper, _axis, exact_inverse, upsample
+from mlspipe.warp import remap as warp_remap
 
 SEED = 20261213
 
@@ -120,11 +121,12 @@ def main() -> None:
         img = image(n, np.random.default_rng(SEED))
         shape = (n, n)
 
+        once, unflipped = np.ones(shape, np.uint16), np.zeros(shape, np.bool_)
+
         def remap(mx, my):
-            # the same remap for every row: fixed-point maps (what mlspipe.warp.remap does)
-            m1, m2 = cv2.convertMaps(mx, my, cv2.CV_16SC2)
-            return cv2.remap(img, m1, m2, cv2.INTER_LINEAR, borderMode=cv2.BORDER_CONSTANT,
-                             borderValue=(255, 255, 255))
+            # the same remap for every row: the library's (cv2.remap; for 3 channels through
+            # a fourth, see mlspipe.warp.remap), white outside
+            return warp_remap(img, BackwardMap(mx, my, once, unflipped), fill="white")
 
         if not (args.quick and n == 1024):
             ref_ms = timed(lambda: remap(*numpy_rigid_backward(shape, p, q)), max(1, repeat // 3))
@@ -160,7 +162,7 @@ def main() -> None:
                 warper = ImageWarper(shape, p, method=method, grid=step)
                 pre_ms = 1e3 * (time.perf_counter() - t0)
                 # warp(): the library's one-update call (map into the warper's reused buffers,
-                # then the same fixed-point cv2.remap as the other rows; checked equal)
+                # then the same remap as the other rows; checked equal)
                 assert np.array_equal(warper.warp(img, q), remap(*_maps(warper.map(q))))
                 ms = timed(lambda: warper.warp(img, q), repeat * (15 if step > 1 else 1))
                 how = f"precomputed in {pre_ms:.0f} ms" if warper.precomputed else "not precomputed"

@@ -327,53 +327,22 @@ def _clip_row(lo, hi, py, x1, y1, slope, left, ylo, yhi, xtop, W):
     return lo, hi
 
 
-#: OpenCV's fixed-point maps: positions in 1/32 px (INTER_BITS = 5)
-_INTER_BITS = 5
-_INTER_TAB = 1 << _INTER_BITS
-_FIXED_MAX = np.float32(2.0**30)  # |position| in 1/32 px clamped to this before int32 conversion
-
-
-@numba.njit(cache=True, error_model="numpy", inline="always")
-def _store_fixed(xy, frac, r, c, x, y):
-    """OpenCV's fixed-point pair of float32 ``x, y``, as ``cv2.convertMaps(x, y, CV_16SC2)`` makes it.
-
-    ``xy`` is the (H, 2 W) int16 view of the (H, W, 2) integer positions, ``frac`` the
-    (H, W) uint16 interpolation-table index. The value times 32 (exact in float32) is
-    rounded half to even like cvRound, then split into integer part and fraction.
-    Branch-free float32 arithmetic, so that whole rows vectorise.
-    """
-    ix = np.int32(min(max(np.rint(x * np.float32(_INTER_TAB)), -_FIXED_MAX), _FIXED_MAX))
-    iy = np.int32(min(max(np.rint(y * np.float32(_INTER_TAB)), -_FIXED_MAX), _FIXED_MAX))
-    xy[r, 2 * c] = min(max(ix >> _INTER_BITS, -32768), 32767)
-    xy[r, 2 * c + 1] = min(max(iy >> _INTER_BITS, -32768), 32767)
-    frac[r, c] = (iy & (_INTER_TAB - 1)) * _INTER_TAB + (ix & (_INTER_TAB - 1))
-
-
 @numba.njit(parallel=True, cache=True, error_model="numpy")
-def _raster_kernel(FXf, FYf, nx, ny, x0, y0, step, row_lo, row_hi, nbands, fixed, map_x, map_y, xy, frac, count,
-                   flipped):
+def _raster_kernel(FXf, FYf, nx, ny, x0, y0, step, row_lo, row_hi, nbands, map_x, map_y, count, flipped):
     H, W = count.shape
     for band in numba.prange(nbands):
         r0 = band * H // nbands
         r1 = (band + 1) * H // nbands
         if r1 <= r0:
             continue
-        # the float32 positions: into the output maps, or for fixed-point maps into the band's
-        # own buffers (converted at the end, while they are still in cache, in a loop that
-        # vectorises: a scalar conversion per pixel in the short spans costs more)
-        if fixed:
-            sx = np.empty((r1 - r0, W), np.float32)
-            sy = np.empty((r1 - r0, W), np.float32)
-            off = r0
-        else:
-            sx = map_x
-            sy = map_y
-            off = 0
-        # each band owns its rows: no triangle yet, not flipped
+        # each band owns its rows: no triangle yet, not flipped, no source position (-1), all
+        # set here, in one pass that also brings the rows into this core's cache
         for r in range(r0, r1):
             for c in range(W):
                 count[r, c] = 0
                 flipped[r, c] = False
+                map_x[r, c] = -1.0
+                map_y[r, c] = -1.0
         for j in range(ny - 1):
             if row_hi[j] < r0 or row_lo[j] > r1 - 1:
                 continue
@@ -454,24 +423,11 @@ def _raster_kernel(FXf, FYf, nx, ny, x0, y0, step, row_lo, row_hi, nbands, fixed
                             c = count[py_i, px_i]
                             if c == 0 or (flipped[py_i, px_i] and not tri_flipped):
                                 px = float(px_i)
-                                sx[py_i - off, px_i] = rx + mxx * px
-                                sy[py_i - off, px_i] = ry + myx * px
+                                map_x[py_i, px_i] = rx + mxx * px
+                                map_y[py_i, px_i] = ry + myx * px
                                 flipped[py_i, px_i] = tri_flipped
                             if c < 65535:
                                 count[py_i, px_i] = c + 1
-        # pixels no triangle covers: source position -1
-        if fixed:
-            for r in range(r0, r1):
-                for c in range(W):
-                    on = count[r, c] > 0
-                    _store_fixed(xy, frac, r, c, sx[r - off, c] if on else np.float32(-1.0),
-                                 sy[r - off, c] if on else np.float32(-1.0))
-        else:
-            for r in range(r0, r1):
-                for c in range(W):
-                    if count[r, c] == 0:
-                        map_x[r, c] = -1.0
-                        map_y[r, c] = -1.0
 
 
 #: exact_inverse moves nodes farther than this from the origin (px) in to this distance
@@ -525,8 +481,7 @@ def _pull_in(fx: FloatArray, fy: FloatArray) -> tuple[FloatArray, FloatArray]:
 
 
 def exact_inverse(fx: FloatArray, fy: FloatArray, shape: tuple[int, int], *, x0: float, y0: float,
-                  step: float, fixed: bool = False, out: tuple | None = None
-                  ) -> tuple[np.ndarray, np.ndarray, np.ndarray, BoolArray]:
+                  step: float, out: tuple | None = None) -> tuple[np.ndarray, np.ndarray, np.ndarray, BoolArray]:
     """Invert a forward map sampled on a regular grid by rasterising its deformed triangles.
 
     Parameters
@@ -544,10 +499,7 @@ def exact_inverse(fx: FloatArray, fy: FloatArray, shape: tuple[int, int], *, x0:
     Returns
     -------
     map_x, map_y : (H, W) float32 ndarray
-        Source position of every covered output pixel (-1 where uncovered). With
-        ``fixed=True`` instead OpenCV's fixed-point pair: (H, W, 2) int16 integer
-        positions and (H, W) uint16 interpolation-table indices, equal to
-        ``cv2.convertMaps(map_x, map_y, cv2.CV_16SC2)`` of the float maps.
+        Source position of every covered output pixel (-1 where uncovered).
     count : (H, W) uint16 ndarray
         Number of deformed triangles covering each pixel (0 uncovered, 1 regular, more
         in fold-overs); exact thanks to the half-open scanline rule.
@@ -556,9 +508,6 @@ def exact_inverse(fx: FloatArray, fy: FloatArray, shape: tuple[int, int], *, x0:
 
     Other parameters
     ----------------
-    fixed : bool, optional
-        Write the fixed-point maps (1/32 px) that ``cv2.remap`` uses for bilinear
-        interpolation of 8-bit images anyway: the conversion pass is saved.
     out : tuple of 4 ndarrays, optional
         The four arrays returned, of the shapes and dtypes above, overwritten and
         returned (for repeated updates without new allocations).
@@ -575,30 +524,23 @@ def exact_inverse(fx: FloatArray, fy: FloatArray, shape: tuple[int, int], *, x0:
         lo, hi, _, _ = _node_extents(fx, fy)
     H, W = (int(v) for v in shape)
     ny, nx = fx.shape
-    layout = _map_layout(H, W, fixed)
+    layout = _map_layout(H, W)
     if out is None:
         out = tuple(np.empty(s, d) for s, d in layout)
     if len(out) != 4 or any(a.shape != s or a.dtype != d or not a.flags.c_contiguous
                             for a, (s, d) in zip(out, layout)):
         raise ValueError("out: 4 C-contiguous arrays of " + ", ".join(f"{s} {np.dtype(d).name}" for s, d in layout))
-    map_a, map_b, count, flipped = out
-    # bands of at most 64 rows: their float32 buffers (fixed=True) stay in cache and small
+    map_x, map_y, count, flipped = out
+    # bands of at most 64 rows (their rows stay in one core's cache), at least 4 per thread
     nbands = max(1, min(H, max(4 * numba.get_num_threads(), -(-H // 64))))
-    if fixed:
-        floats = (np.empty((0, 0), np.float32),) * 2
-        ints = (map_a.reshape(H, -1), map_b)
-    else:
-        floats = (map_a, map_b)
-        ints = (np.empty((0, 0), np.int16), np.empty((0, 0), np.uint16))
-    _raster_kernel(fx.ravel(), fy.ravel(), nx, ny, float(x0), float(y0), float(step), lo, hi, nbands, fixed,
-                   *floats, *ints, count, flipped)
-    return map_a, map_b, count, flipped
+    _raster_kernel(fx.ravel(), fy.ravel(), nx, ny, float(x0), float(y0), float(step), lo, hi, nbands,
+                   map_x, map_y, count, flipped)
+    return map_x, map_y, count, flipped
 
 
-def _map_layout(H: int, W: int, fixed: bool) -> tuple:
+def _map_layout(H: int, W: int) -> tuple:
     """Shapes and dtypes of :func:`exact_inverse`'s four outputs."""
-    maps = (((H, W, 2), np.int16), ((H, W), np.uint16)) if fixed else (((H, W), np.float32), ((H, W), np.float32))
-    return maps + (((H, W), np.uint16), ((H, W), np.bool_))
+    return ((H, W), np.float32), ((H, W), np.float32), ((H, W), np.uint16), ((H, W), np.bool_)
 
 
 # --- swap: bilinear upsampling of a grid map -----------------------------------------------------
@@ -660,18 +602,12 @@ class BackwardMap:
         Deformed triangles covering each pixel (``exact``); 1 everywhere for ``swap``.
     flipped : (H, W) bool ndarray
         True where the pixel's source triangle is flipped (``exact``).
-    fixed : tuple of 2 ndarrays, optional
-        OpenCV's fixed-point form of the map, ``(H, W, 2)`` int16 and ``(H, W)`` uint16,
-        equal to ``cv2.convertMaps(map_x, map_y, cv2.CV_16SC2)``: what ``cv2.remap`` uses
-        for bilinear interpolation of 8-bit images. :meth:`ImageWarper.warp` makes only
-        this form when that is what the remap needs (``map_x`` and ``map_y`` are then None).
     """
 
-    map_x: np.ndarray | None
-    map_y: np.ndarray | None
+    map_x: np.ndarray
+    map_y: np.ndarray
     count: np.ndarray
     flipped: np.ndarray
-    fixed: tuple[np.ndarray, np.ndarray] | None = None
 
     @property
     def covered(self) -> BoolArray:
@@ -762,6 +698,7 @@ class ImageWarper:
         self._forward = (MLSDeformation(p, nodes, method=method, alpha=self.alpha, segments=s)
                          if self.precomputed else None)
         self._buffers = None  # reused by warp(); map() returns fresh arrays
+        self._scratch = {}  # remap's staging images, reused by warp()
 
     def _forward_map(self, q, t):
         """f at the grid nodes, (ny, nx, 2): from the precomputation, or evaluated afresh."""
@@ -798,15 +735,13 @@ class ImageWarper:
         """
         return self._map(target, target_segments, out=None)
 
-    def _map(self, target, target_segments, *, out, fixed=False):
+    def _map(self, target, target_segments, *, out):
         q, t = self._targets(target, target_segments)
         H, W = self.shape
         if self.inverse == "exact":
             f = self._forward_map(q, t)
             ma, mb, count, flipped = exact_inverse(f[..., 0], f[..., 1], self.shape, x0=self.x[0], y0=self.y[0],
-                                                   step=self.step, fixed=fixed, out=out)
-            if fixed:
-                return BackwardMap(None, None, count, flipped, fixed=(ma, mb))
+                                                   step=self.step, out=out)
             return BackwardMap(ma, mb, count, flipped)
         # swap: the MLS map from q to p, at the output nodes; the targets are its handles
         try:
@@ -832,15 +767,15 @@ class ImageWarper:
         if image.shape[:2] != self.shape:
             raise ValueError(f"image has size {image.shape[:2]}, the warper was built for {self.shape}")
         if self.inverse != "exact":
-            return remap(image, self._map(target, target_segments, out=None), interpolation=interpolation,
-                         border=border, fill=fill)
-        # the map is used at once and not returned: this warper's buffers are reused, and
-        # the map is made directly in the fixed-point form when that is what the remap uses
-        fixed = _remaps_fixed_point(image, interpolation, fill)
-        if self._buffers is None or self._buffers[0] != fixed:
-            self._buffers = (fixed, tuple(np.empty(s, d) for s, d in _map_layout(*self.shape, fixed)))
-        bmap = self._map(target, target_segments, out=self._buffers[1], fixed=fixed)
-        return remap(image, bmap, interpolation=interpolation, border=border, fill=fill)
+            bmap = self._map(target, target_segments, out=None)
+        else:
+            # the map is used at once and not returned: this warper's buffers are reused
+            # (fresh arrays of this size each update cost more than the raster on some
+            # machines, in page faults), and so are remap's staging images
+            if self._buffers is None:
+                self._buffers = tuple(np.empty(s, d) for s, d in _map_layout(*self.shape))
+            bmap = self._map(target, target_segments, out=self._buffers)
+        return _remap(image, bmap, interpolation=interpolation, border=border, fill=fill, scratch=self._scratch)
 
 
 # --- remap -----------------------------------------------------------------------------------
@@ -907,15 +842,6 @@ def _cv_flags(cv2, interpolation: str, border: str) -> tuple[int, int]:
     return interp[interpolation], borders[border]
 
 
-def _remaps_fixed_point(image: np.ndarray, interpolation: str, fill) -> bool:
-    """Whether :func:`remap` hands ``cv2.remap`` fixed-point maps for this image and options."""
-    channels = 1 if image.ndim == 2 else image.shape[2]
-    if interpolation != "linear" or image.dtype != np.uint8 or channels not in (1, 3):
-        return False
-    colour = parse_fill(fill, channels)
-    return colour is not None and len(colour) != 4  # else an alpha channel is added
-
-
 def remap(image: np.ndarray, bmap: BackwardMap, *, interpolation: str = "linear", border: str = "constant",
           fill=None) -> np.ndarray:
     """Apply a backward map with ``cv2.remap``.
@@ -948,6 +874,20 @@ def remap(image: np.ndarray, bmap: BackwardMap, *, interpolation: str = "linear"
         image without one). Images with alpha are interpolated premultiplied, so no
         dark fringe appears where they are transparent.
     """
+    return _remap(image, bmap, interpolation=interpolation, border=border, fill=fill, scratch=None)
+
+
+def _staging(scratch: dict | None, key: str, shape: tuple, dtype) -> np.ndarray:
+    """A work image of this shape and dtype: kept in ``scratch`` (a warper's) for the next call."""
+    if scratch is None:
+        return np.empty(shape, dtype)
+    buf = scratch.get(key)
+    if buf is None or buf.shape != shape or buf.dtype != dtype:
+        buf = scratch[key] = np.empty(shape, dtype)
+    return buf
+
+
+def _remap(image, bmap, *, interpolation, border, fill, scratch):
     cv2 = require("cv2", "MLS image warping")
     image = np.asarray(image)
     if image.ndim not in (2, 3) or (image.ndim == 3 and image.shape[2] not in (1, 3, 4)):
@@ -956,10 +896,7 @@ def remap(image: np.ndarray, bmap: BackwardMap, *, interpolation: str = "linear"
         raise ValueError(f"image must be uint8, uint16 or float32, got {image.dtype}")
     if max(image.shape[:2]) >= _MAX_SIDE:
         raise ValueError(f"image: OpenCV's remap needs sides below {_MAX_SIDE}, got {image.shape[:2]}")
-    if bmap.map_x is None:
-        if bmap.fixed is None or bmap.fixed[0].shape[:2] != bmap.fixed[1].shape or bmap.fixed[1].ndim != 2:
-            raise ValueError("bmap: without map_x and map_y, fixed must be an (H, W, 2) and an (H, W) array")
-    elif bmap.map_x.shape != bmap.map_y.shape or bmap.map_x.ndim != 2:
+    if bmap.map_x.shape != bmap.map_y.shape or bmap.map_x.ndim != 2:
         raise ValueError("bmap: map_x and map_y must be equal (H, W) arrays")
     flag, bmode = _cv_flags(cv2, interpolation, border)
     squeeze = image.ndim == 2
@@ -977,13 +914,6 @@ def remap(image: np.ndarray, bmap: BackwardMap, *, interpolation: str = "linear"
         colour = (0.0, 0.0, 0.0, 0.0)
     colour = tuple(c * top / 255.0 for c in colour)  # to the image's range (uint16, float32 in [0, 1])
     mx, my = bmap.map_x, bmap.map_y
-    if _remaps_fixed_point(image, interpolation, fill):
-        # OpenCV's remap turns float maps into fixed point (1/32 px) tile by tile anyway;
-        # converting once up front gives the same pixels, faster (not offered for every
-        # depth and interpolation, hence only here)
-        mx, my = bmap.fixed if bmap.fixed is not None else cv2.convertMaps(mx, my, cv2.CV_16SC2)
-    elif mx is None:  # only the fixed-point form was made: its float values (1/32 px)
-        mx, my = cv2.convertMaps(bmap.fixed[0], bmap.fixed[1], cv2.CV_32FC1)
     # Uncovered pixels hold the map value -1: with a constant border OpenCV reads them as
     # the border colour (the fill) already, for every interpolation (at an integer
     # position all weight is on that pixel); other borders need the explicit pass.
@@ -1005,7 +935,19 @@ def remap(image: np.ndarray, bmap: BackwardMap, *, interpolation: str = "linear"
             out = np.clip(np.rint(out), 0, top).astype(img.dtype)
     else:
         src = img[..., 0] if channels == 1 else img
-        out = cv2.remap(src, mx, my, flag, borderMode=bmode, borderValue=tuple(colour) + (0,) * (4 - len(colour)))
+        border_value = tuple(colour) + (0,) * (4 - len(colour))
+        if channels == 3 and interpolation == "linear":
+            # OpenCV 5's bilinear remap with float maps is vectorised for 1 and 4 channels
+            # only: with an unused fourth channel added and dropped again, 3-channel images
+            # take 0.5 ms instead of 1.1 (512², 2 threads; 4.12 shows no difference). The
+            # pixels are those of an exact bilinear interpolation, rounded.
+            four = _staging(scratch, "in", src.shape[:2] + (4,), src.dtype)
+            cv2.cvtColor(src, cv2.COLOR_BGR2BGRA, dst=four)
+            warped = cv2.remap(four, mx, my, flag, dst=_staging(scratch, "out", mx.shape + (4,), src.dtype),
+                               borderMode=bmode, borderValue=border_value)
+            out = cv2.cvtColor(warped, cv2.COLOR_BGRA2BGR)
+        else:
+            out = cv2.remap(src, mx, my, flag, borderMode=bmode, borderValue=border_value)
         if out.ndim == 2:
             out = out[..., None]
         if covered is not None and not covered.all():

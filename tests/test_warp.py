@@ -13,7 +13,7 @@ import pytest
 from mlspipe.images import GINGER_JOINTS, checker, gingerbread
 from mlspipe.io import InputError, read_handles, read_image, write_image
 from mlspipe.kernels.deform import deform
-from mlspipe.warp import ImageWarper, exact_inverse, mls_transform, remap, warp_image
+from mlspipe.warp import BackwardMap, ImageWarper, exact_inverse, mls_transform, remap, warp_image
 
 from conftest import REPO, run_cli
 
@@ -54,8 +54,8 @@ def test_exact_maps_reproduce_warpaffine(image, handles16, inverse, grid, method
     """Handles related by an exact map give cv2.warpAffine of the image with that map.
 
     Tolerance: at most 1 grey level at every pixel whose source position lies at least
-    2 px inside the source image (both OpenCV paths round coordinates to 1/32 px in fixed
-    point, in different orders); near the border of the source at most 1 level on 99% of
+    2 px inside the source image (the two OpenCV paths interpolate differently: warpAffine
+    in 1/32 px fixed point, remap with float maps in float on OpenCV 5); near the border of the source at most 1 level on 99% of
     the pixels (the inside/outside decision for the last half pixel can differ).
     """
     p, _ = handles16
@@ -247,33 +247,6 @@ def test_fold_overs_are_resolved_deterministically(rng):
     np.testing.assert_allclose(my[covered], ry[covered], atol=1e-4)
 
 
-def test_fixed_point_maps_equal_opencvs_conversion(rng):
-    """exact_inverse(fixed=True) writes what cv2.convertMaps(CV_16SC2) makes of the float maps,
-    including values at the 1/64 px half-steps (rounded half to even, like cvRound) and
-    negative ones (uncovered pixels, sources left of or above the image)."""
-    import cv2
-
-    for trial in range(6):
-        step = int(rng.integers(1, 6))
-        x = np.arange(-2 * step, 40 + 2 * step, step, dtype=float)
-        X, Y = np.meshgrid(x, x)
-        fx = X + rng.normal(0, 0.3 * step, X.shape)
-        fy = Y + rng.normal(0, 0.3 * step, Y.shape)
-        if trial % 2:  # node positions and source grid on 1/64 px: many exact half-steps of 1/32
-            fx, fy = np.round(fx), np.round(fy)
-            x0 = -2 * step + 1 / 64
-        else:
-            x0 = -2 * step - 0.37
-        mx, my, count, flipped = exact_inverse(fx, fy, (37, 61), x0=x0, y0=x0, step=step)
-        xy, frac, count2, flipped2 = exact_inverse(fx, fy, (37, 61), x0=x0, y0=x0, step=step, fixed=True)
-        ref_xy, ref_frac = cv2.convertMaps(mx, my, cv2.CV_16SC2)
-        assert (count == 0).any() and (mx < 0).any()
-        np.testing.assert_array_equal(xy, ref_xy)
-        np.testing.assert_array_equal(frac, ref_frac)
-        np.testing.assert_array_equal(count, count2)
-        np.testing.assert_array_equal(flipped, flipped2)
-
-
 @pytest.mark.parametrize("bad", [np.nan, np.inf, -np.inf])
 def test_exact_inverse_refuses_non_finite_nodes(bad):
     for which in (0, 1):
@@ -287,9 +260,8 @@ def test_far_nodes_give_finite_maps_at_their_limit(rng):
     """Nodes 1e13 to 1e300 px away (finite, at most one per triangle): the maps stay finite,
     every covered pixel's source stays on the source grid, and the maps are those of the
     same nodes 1e11 px away in the same direction (to 2e-3 px; the edges to them then
-    differ by < 1e-9 rad); the
-    fixed-point maps are still OpenCV's conversion of the float maps. (Before the far nodes
-    were pulled in, a node 1e300 px away gave NaN positions.)"""
+    differ by < 1e-9 rad). (Before the far nodes were pulled in, a node 1e300 px away gave
+    NaN positions.)"""
     step = 4
     x = np.arange(-step, 40 + step, step, dtype=float)
     X, Y = np.meshgrid(x, x)
@@ -320,16 +292,35 @@ def test_far_nodes_give_finite_maps_at_their_limit(rng):
         compared += both.sum()
         np.testing.assert_allclose(mx[both], nx_[both], atol=2e-3)
         np.testing.assert_allclose(my[both], ny_[both], atol=2e-3)
-        xy, frac, _, _ = exact_inverse(*far, (40, 40), x0=x[0], y0=x[0], step=step, fixed=True)
-        ref_xy, ref_frac = cv2.convertMaps(mx, my, cv2.CV_16SC2)
-        np.testing.assert_array_equal(xy, ref_xy)
-        np.testing.assert_array_equal(frac, ref_frac)
     assert compared > 40 * 1000
+
+
+@pytest.mark.parametrize("dtype", [np.uint8, np.uint16, np.float32])
+@pytest.mark.parametrize("border", ["constant", "replicate", "reflect101"])
+def test_three_channel_remap_equals_its_channels_remapped_alone(rng, dtype, border):
+    """A 3-channel image goes through cv2.remap with a fourth channel added (OpenCV 5 has a
+    vectorised path for 4 channels only): every channel of the result equals that channel
+    remapped on its own as a grey image, exactly, sources inside, outside and uncovered (-1)."""
+    h, w = 61, 83
+    top = {np.uint8: 255, np.uint16: 65535, np.float32: 1.0}[dtype]
+    img = (rng.random((h, w, 3)) * top).astype(dtype)
+    mx = rng.uniform(-3, w + 2, (h, w)).astype(np.float32)
+    my = rng.uniform(-3, h + 2, (h, w)).astype(np.float32)
+    mx[:5], my[:5] = -1.0, -1.0
+    count = np.ones((h, w), np.uint16)
+    count[:5] = 0
+    bmap = BackwardMap(mx, my, count, np.zeros((h, w), bool))
+    out = remap(img, bmap, border=border, fill="#204060")
+    assert out.shape == img.shape and out.dtype == img.dtype
+    for c, level in enumerate((0x20, 0x40, 0x60)):
+        alone = remap(np.ascontiguousarray(img[..., c]), bmap, border=border, fill=level)
+        np.testing.assert_array_equal(out[..., c], alone)
+        np.testing.assert_allclose(out[:5, :, c], level * top / 255, rtol=1e-6)
 
 
 @pytest.mark.parametrize("kind", ["rgb", "grey", "rgba", "transparent", "cubic", "uint16"])
 def test_warp_equals_remap_of_the_map(image, handles16, kind):
-    """warp() (fixed-point maps where the remap uses them, reused buffers) gives the pixels of
+    """warp() (reused map buffers and staging images) gives the pixels of
     remap(image, map(q)), for every kind of image and option, update after update."""
     p, q = handles16
     img, opts = image, {}
