@@ -653,10 +653,9 @@ class ImageWarper:
         at each update is faster than streaming hundreds of MB of coefficients.
     margin : int, optional
         Cells of the source grid outside the image on each side (``exact`` only, default
-        1). Output pixels beyond the deformed grid have no source position and take the
-        fill whatever the border mode; a wider margin lets a border mode other than
-        'constant' reach farther (:func:`warp_image` covers the output with
-        :func:`covering_map`).
+        1). Output pixels beyond the deformed grid have no source position in
+        :meth:`map`; :meth:`warp` with a border mode other than 'constant' gives them
+        one with :func:`covering_map`.
     """
 
     def __init__(self, shape: Sequence[int], source: ArrayLike | None, *, method: str = "rigid",
@@ -762,12 +761,21 @@ class ImageWarper:
 
     def warp(self, image: np.ndarray, target: ArrayLike | None, *, target_segments: ArrayLike | None = None,
              interpolation: str = "linear", border: str = "constant", fill=None) -> np.ndarray:
-        """Warp ``image`` (of this warper's size) to the target handles; see :func:`remap`."""
+        """Warp ``image`` (of this warper's size) to the target handles; see :func:`remap`.
+
+        With ``inverse='exact'`` and a border mode other than 'constant' the map is
+        :func:`covering_map`'s, so that the border mode reaches every output pixel, as in
+        :func:`warp_image`.
+        """
         image = np.asarray(image)
         if image.shape[:2] != self.shape:
             raise ValueError(f"image has size {image.shape[:2]}, the warper was built for {self.shape}")
         if self.inverse != "exact":
             bmap = self._map(target, target_segments, out=None)
+        elif border != "constant":
+            # a border mode reads the source beyond the image: every output pixel needs a source
+            # position, also those beyond this warper's margin (made afresh, a few ms more)
+            bmap = covering_map(self, target, target_segments=target_segments)
         else:
             # the map is used at once and not returned: this warper's buffers are reused
             # (fresh arrays of this size each update cost more than the raster on some
@@ -858,9 +866,10 @@ def remap(image: np.ndarray, bmap: BackwardMap, *, interpolation: str = "linear"
         How source positions outside the image are read (default 'constant': the fill).
         Pixels the map leaves uncovered take the fill whatever the border mode: an
         ``exact`` map of :class:`ImageWarper` has source positions up to ``margin`` grid
-        cells outside the image; :func:`warp_image` (and ``mlspipe warp``) with another
-        mode use :func:`covering_map`, which gives the pixels beyond it source positions
-        from a coarse grid with a wide margin. ``swap`` maps every output pixel.
+        cells outside the image; :meth:`ImageWarper.warp`, :func:`warp_image` and
+        ``mlspipe warp`` with another mode use :func:`covering_map`, which gives the
+        pixels beyond it source positions from a coarse grid with a wide margin.
+        ``swap`` maps every output pixel.
     fill : optional
         Colour of pixels outside the source image and of pixels no deformed triangle
         covers; see :func:`parse_fill`. Default: transparent for images with alpha, white
@@ -969,9 +978,6 @@ def warp_image(image: np.ndarray, source: ArrayLike | None, target: ArrayLike | 
     image = np.asarray(image)
     warper = ImageWarper(image.shape, source, method=method, alpha=alpha, segments=segments, grid=grid,
                          inverse=inverse)
-    if inverse == "exact" and border != "constant":
-        bmap = covering_map(warper, target, target_segments=target_segments)
-        return remap(image, bmap, interpolation=interpolation, border=border, fill=fill)
     return warper.warp(image, target, target_segments=target_segments, interpolation=interpolation, border=border,
                        fill=fill)
 

@@ -13,7 +13,7 @@ import pytest
 from mlspipe.images import GINGER_JOINTS, checker, gingerbread
 from mlspipe.io import InputError, read_handles, read_image, write_image
 from mlspipe.kernels.deform import deform
-from mlspipe.warp import BackwardMap, ImageWarper, exact_inverse, mls_transform, remap, warp_image
+from mlspipe.warp import BackwardMap, ImageWarper, covering_map, exact_inverse, mls_transform, remap, warp_image
 
 from conftest import REPO, run_cli
 
@@ -321,7 +321,8 @@ def test_three_channel_remap_equals_its_channels_remapped_alone(rng, dtype, bord
 @pytest.mark.parametrize("kind", ["rgb", "grey", "rgba", "transparent", "cubic", "uint16"])
 def test_warp_equals_remap_of_the_map(image, handles16, kind):
     """warp() (reused map buffers and staging images) gives the pixels of
-    remap(image, map(q)), for every kind of image and option, update after update."""
+    remap(image, map(q)), or of covering_map's map with a border mode, for every kind of
+    image and option, update after update."""
     p, q = handles16
     img, opts = image, {}
     if kind == "grey":
@@ -336,7 +337,8 @@ def test_warp_equals_remap_of_the_map(image, handles16, kind):
         img = image.astype(np.uint16) * 257
     warper = ImageWarper(img.shape, p, method="rigid", grid=5)
     for target in (q, p, q + 1.5):
-        want = remap(img, warper.map(target), **opts)
+        bmap = covering_map(warper, target) if opts.get("border") else warper.map(target)
+        want = remap(img, bmap, **opts)
         np.testing.assert_array_equal(warper.warp(img, target, **opts), want)
 
 
@@ -619,6 +621,11 @@ def test_border_modes_reach_every_pixel_with_the_exact_inverse(image, handles16,
     # with the warper's own margin of one cell the frame is mostly fill: what the widening is for
     narrow = ImageWarper((h, w), p, method="similarity", grid=grid).map(p @ M.T + b)
     assert narrow.covered.mean() < 0.9
+    # the interactive path gives the same pixels, update after update (it used to reach
+    # only its margin of one cell)
+    warper = ImageWarper((h, w), p, method="similarity", grid=grid)
+    for _ in range(2):
+        np.testing.assert_array_equal(warper.warp(image, p @ M.T + b, border=border, fill="black"), out)
     with pytest.raises(ValueError, match="margin must be an integer >= 1"):
         ImageWarper((h, w), p, margin=0)
 
