@@ -80,7 +80,8 @@ class SmoothResult(NamedTuple):
         was within reach), ``researched`` and ``relisted`` (queries searched again, and new
         local lists made without a search, :class:`mlspipe.mls.IMLSProjection`),
         ``bias_correction`` (as applied), ``method``; ``welded`` where vertices at one
-        position were merged for the computation (normals from the faces).
+        position were merged for the computation (normals from the faces; the other
+        counts are then of the merged positions).
     """
 
     vertices: FloatArray
