@@ -656,6 +656,11 @@ class ImageWarper:
         1). Output pixels beyond the deformed grid have no source position in
         :meth:`map`; :meth:`warp` with a border mode other than 'constant' gives them
         one with :func:`covering_map`.
+
+    Notes
+    -----
+    A warper reuses its buffers from one :meth:`warp` to the next (the results are fresh
+    arrays): use one warper per thread.
     """
 
     def __init__(self, shape: Sequence[int], source: ArrayLike | None, *, method: str = "rigid",
@@ -948,7 +953,8 @@ def _remap(image, bmap, *, interpolation, border, fill, scratch):
         if channels == 3 and interpolation == "linear":
             # OpenCV 5's bilinear remap with float maps is vectorised for 1 and 4 channels
             # only: with an unused fourth channel added and dropped again, 3-channel images
-            # take 0.5 ms instead of 1.1 (512², 2 threads; 4.12 shows no difference). The
+            # take 0.5 ms instead of 1.3 (1.1 with fixed-point maps; 512², 2 threads;
+            # OpenCV 4.12 shows no difference). The
             # pixels are those of an exact bilinear interpolation, rounded.
             four = _staging(scratch, "in", src.shape[:2] + (4,), src.dtype)
             cv2.cvtColor(src, cv2.COLOR_BGR2BGRA, dst=four)

@@ -336,10 +336,17 @@ def test_warp_equals_remap_of_the_map(image, handles16, kind):
     elif kind == "uint16":
         img = image.astype(np.uint16) * 257
     warper = ImageWarper(img.shape, p, method="rigid", grid=5)
+    results = []
     for target in (q, p, q + 1.5):
         bmap = covering_map(warper, target) if opts.get("border") else warper.map(target)
         want = remap(img, bmap, **opts)
-        np.testing.assert_array_equal(warper.warp(img, target, **opts), want)
+        got = warper.warp(img, target, **opts)
+        np.testing.assert_array_equal(got, want)
+        results.append((got, got.copy()))
+    # a result is the caller's: later updates (with another image too) leave it alone
+    warper.warp(255 - img if img.dtype == np.uint8 else img[::-1].copy(), q, **opts)
+    for got, kept in results:
+        np.testing.assert_array_equal(got, kept)
 
 
 def test_handles_outside_the_image(image, rng):
@@ -608,7 +615,8 @@ def test_remap_rejects_bad_images(handles16):
 def test_border_modes_reach_every_pixel_with_the_exact_inverse(image, handles16, border, s, grid):
     """An exact similarity that shrinks the image leaves a frame whose source lies far
     outside it: with a border mode every pixel of it reads the border as cv2.warpAffine
-    does (1 grey level: both round to 1/32 px), whatever the grid step."""
+    does (1 grey level: warpAffine rounds positions to 1/32 px, remap interpolates in
+    float), whatever the grid step."""
     p, _ = handles16
     th = 0.35
     M = s * np.array([[np.cos(th), -np.sin(th)], [np.sin(th), np.cos(th)]])
@@ -621,11 +629,14 @@ def test_border_modes_reach_every_pixel_with_the_exact_inverse(image, handles16,
     # with the warper's own margin of one cell the frame is mostly fill: what the widening is for
     narrow = ImageWarper((h, w), p, method="similarity", grid=grid).map(p @ M.T + b)
     assert narrow.covered.mean() < 0.9
-    # the interactive path gives the same pixels, update after update (it used to reach
-    # only its margin of one cell)
+    # the interactive path covers the frame too, update after update (it used to reach only
+    # its margin of one cell): the pixels of the covering map, and of cv2.warpAffine
     warper = ImageWarper((h, w), p, method="similarity", grid=grid)
+    want = remap(image, covering_map(warper, p @ M.T + b), border=border, fill="black")
     for _ in range(2):
-        np.testing.assert_array_equal(warper.warp(image, p @ M.T + b, border=border, fill="black"), out)
+        got = warper.warp(image, p @ M.T + b, border=border, fill="black")
+        np.testing.assert_array_equal(got, want)
+        assert np.abs(got.astype(int) - ref.astype(int)).max() <= 1
     with pytest.raises(ValueError, match="margin must be an integer >= 1"):
         ImageWarper((h, w), p, margin=0)
 
