@@ -327,6 +327,67 @@ def _clip_row(lo, hi, py, x1, y1, slope, left, ylo, yhi, xtop, W):
     return lo, hi
 
 
+@numba.njit(cache=True, error_model="numpy", inline="always")
+def _tri(FXf, FYf, A, B, C, r0, r1, W):
+    """A triangle's rows ylo..yhi within the band r0 <= row < r1, twice its signed area,
+    its orientation, and whether it can hold a pixel centre (rows and columns in range,
+    non-zero area). Bounds are clamped before rounding: finite but huge coordinates must
+    not overflow."""
+    xa = FXf[A]
+    ya = FYf[A]
+    xb = FXf[B]
+    yb = FYf[B]
+    xc = FXf[C]
+    yc = FYf[C]
+    # rows ymin <= py < ymax (half-open, like the columns)
+    ylo = max(math.ceil(max(min(ya, yb, yc), r0 - 1.0)), r0)
+    yhi = min(math.ceil(min(max(ya, yb, yc), float(r1))) - 1, r1 - 1)
+    ok = yhi >= ylo
+    if ok:  # and a pixel column (most triangles of a per-pixel grid hold no pixel centre)
+        ok = (max(math.ceil(max(min(xa, xb, xc), -1.0)), 0)
+              <= min(math.floor(min(max(xa, xb, xc), float(W))), W - 1))
+    area2 = (xb - xa) * (yc - ya) - (yb - ya) * (xc - xa)
+    ok = ok and area2 != 0.0
+    return ok, int(ylo), int(yhi), area2, 1.0 if area2 > 0.0 else -1.0
+
+
+@numba.njit(cache=True, error_model="numpy", inline="always")
+def _affine(bx1, by1, bdx, bdy, bsg, cx1, cy1, cdx, cdy, csg, area2, sxa, sya, sxb, syb, sxc, syc):
+    """The triangle's backward map, source = M (px, py) + K, from its barycentric coordinates:
+    la from edge BC, lb from edge CA (canonical forms), lc = 1 - la - lb; (sxa, sya) ... are
+    the source positions of its nodes A, B, C."""
+    inv_area = 1.0 / abs(area2)
+    la_x = -bsg * bdy * inv_area
+    la_y = bsg * bdx * inv_area
+    la_0 = bsg * (bdy * bx1 - bdx * by1) * inv_area
+    lb_x = -csg * cdy * inv_area
+    lb_y = csg * cdx * inv_area
+    lb_0 = csg * (cdy * cx1 - cdx * cy1) * inv_area
+    mxx = la_x * (sxa - sxc) + lb_x * (sxb - sxc)
+    mxy = la_y * (sxa - sxc) + lb_y * (sxb - sxc)
+    mx0 = la_0 * (sxa - sxc) + lb_0 * (sxb - sxc) + sxc
+    myx = la_x * (sya - syc) + lb_x * (syb - syc)
+    myy = la_y * (sya - syc) + lb_y * (syb - syc)
+    my0 = la_0 * (sya - syc) + lb_0 * (syb - syc) + syc
+    return mxx, mxy, mx0, myx, myy, my0
+
+
+@numba.njit(cache=True, error_model="numpy", inline="always")
+def _span(py_i, lo, hi, rx, ry, mxx, myx, tri_flipped, map_x, map_y, count, flipped):
+    """Pixels lo..hi of row py_i, covered by one triangle: the first triangle at a pixel sets
+    its source position, a later one only replaces a flipped one by an unflipped one; every
+    triangle counts (saturating at 65535)."""
+    for px_i in range(lo, hi + 1):
+        c = count[py_i, px_i]
+        if c == 0 or (flipped[py_i, px_i] and not tri_flipped):
+            px = float(px_i)
+            map_x[py_i, px_i] = rx + mxx * px
+            map_y[py_i, px_i] = ry + myx * px
+            flipped[py_i, px_i] = tri_flipped
+        if c < 65535:
+            count[py_i, px_i] = c + 1
+
+
 @numba.njit(parallel=True, cache=True, error_model="numpy")
 def _raster_kernel(FXf, FYf, nx, ny, x0, y0, step, row_lo, row_hi, nbands, map_x, map_y, count, flipped):
     H, W = count.shape
@@ -347,87 +408,69 @@ def _raster_kernel(FXf, FYf, nx, ny, x0, y0, step, row_lo, row_hi, nbands, map_x
             if row_hi[j] < r0 or row_lo[j] > r1 - 1:
                 continue
             for i in range(nx - 1):
+                # the cell's two triangles, in one loop over their rows: triangle 0 is
+                # n00 -> n10 -> n11, triangle 1 n00 -> n11 -> n01 (edges A->B, B->C, C->A).
+                # On each row triangle 0 comes before triangle 1, so every pixel sees the
+                # triangles in row-major source order, as if they were rasterised one by one
                 n00 = j * nx + i
-                for tri in range(2):
-                    A = n00
-                    if tri == 0:
-                        B = n00 + 1
-                        C = n00 + nx + 1
-                    else:
-                        B = n00 + nx + 1
-                        C = n00 + nx
-                    xa = FXf[A]
-                    ya = FYf[A]
-                    xb = FXf[B]
-                    yb = FYf[B]
-                    xc = FXf[C]
-                    yc = FYf[C]
-                    # rows ymin <= py < ymax (half-open, like the columns below)
-                    # (clamped before rounding: finite but huge coordinates must not overflow)
-                    ylo = max(math.ceil(max(min(ya, yb, yc), r0 - 1.0)), r0)
-                    yhi = min(math.ceil(min(max(ya, yb, yc), float(r1))) - 1, r1 - 1)
-                    if yhi < ylo:
-                        continue
-                    # and no pixel column (most triangles of a per-pixel grid hold no pixel centre)
-                    if (max(math.ceil(max(min(xa, xb, xc), -1.0)), 0)
-                            > min(math.floor(min(max(xa, xb, xc), float(W))), W - 1)):
-                        continue
-                    area2 = (xb - xa) * (yc - ya) - (yb - ya) * (xc - xa)
-                    if area2 == 0.0:
-                        continue
-                    o = 1.0 if area2 > 0.0 else -1.0
-                    tri_flipped = area2 < 0.0
-                    ax1, ay1, adx, ady, asg, a_lo, a_hi, a_top = _edge(FXf, FYf, A, B, o)
-                    bx1, by1, bdx, bdy, bsg, b_lo, b_hi, b_top = _edge(FXf, FYf, B, C, o)
-                    cx1, cy1, cdx, cdy, csg, c_lo, c_hi, c_top = _edge(FXf, FYf, C, A, o)
-                    # the inside, s (dx (py - y1) - dy (px - x1)) >= 0, lies at larger px
-                    # (a left boundary) where s dy < 0; horizontal edges are on no row
-                    a_sl = adx / ady if ady != 0.0 else 0.0
-                    b_sl = bdx / bdy if bdy != 0.0 else 0.0
-                    c_sl = cdx / cdy if cdy != 0.0 else 0.0
-                    ready = False  # the affine map, set up at the first row with pixels
-                    mxx = mxy = mx0 = myx = myy = my0 = 0.0
-                    for py_i in range(int(ylo), int(yhi) + 1):
-                        py = float(py_i)
+                n10 = n00 + 1
+                n01 = n00 + nx
+                n11 = n01 + 1
+                ok0, ylo0, yhi0, area0, o0 = _tri(FXf, FYf, n00, n10, n11, r0, r1, W)
+                ok1, ylo1, yhi1, area1, o1 = _tri(FXf, FYf, n00, n11, n01, r0, r1, W)
+                if not (ok0 or ok1):
+                    continue
+                if not ok0:
+                    ylo0, yhi0 = r1, r0 - 1
+                if not ok1:
+                    ylo1, yhi1 = r1, r0 - 1
+                ax1, ay1, adx, ady, asg, a_lo, a_hi, a_top = _edge(FXf, FYf, n00, n10, o0)
+                bx1, by1, bdx, bdy, bsg, b_lo, b_hi, b_top = _edge(FXf, FYf, n10, n11, o0)
+                cx1, cy1, cdx, cdy, csg, c_lo, c_hi, c_top = _edge(FXf, FYf, n11, n00, o0)
+                dx1, dy1, ddx, ddy, dsg, d_lo, d_hi, d_top = _edge(FXf, FYf, n00, n11, o1)  # c's edge
+                ex1, ey1, edx, edy, esg, e_lo, e_hi, e_top = _edge(FXf, FYf, n11, n01, o1)
+                gx1, gy1, gdx, gdy, gsg, g_lo, g_hi, g_top = _edge(FXf, FYf, n01, n00, o1)
+                # the inside, s (dx (py - y1) - dy (px - x1)) >= 0, lies at larger px
+                # (a left boundary) where s dy < 0; horizontal edges are on no row
+                a_sl = adx / ady if ady != 0.0 else 0.0
+                b_sl = bdx / bdy if bdy != 0.0 else 0.0
+                c_sl = cdx / cdy if cdy != 0.0 else 0.0  # also the diagonal's slope in triangle 1
+                e_sl = edx / edy if edy != 0.0 else 0.0
+                g_sl = gdx / gdy if gdy != 0.0 else 0.0
+                fl0 = area0 < 0.0
+                fl1 = area1 < 0.0
+                sx0 = x0 + step * i  # source position of n00
+                sy0 = y0 + step * j
+                ready0 = False  # the affine maps, set up at each triangle's first row with pixels
+                ready1 = False
+                m0xx = m0xy = m0x0 = m0yx = m0yy = m0y0 = 0.0
+                m1xx = m1xy = m1x0 = m1yx = m1yy = m1y0 = 0.0
+                for py_i in range(min(ylo0, ylo1), max(yhi0, yhi1) + 1):
+                    py = float(py_i)
+                    if ylo0 <= py_i and py_i <= yhi0:
                         lo, hi = _clip_row(0, W - 1, py, ax1, ay1, a_sl, asg * ady < 0.0, a_lo, a_hi, a_top, W)
                         lo, hi = _clip_row(lo, hi, py, bx1, by1, b_sl, bsg * bdy < 0.0, b_lo, b_hi, b_top, W)
                         lo, hi = _clip_row(lo, hi, py, cx1, cy1, c_sl, csg * cdy < 0.0, c_lo, c_hi, c_top, W)
-                        if hi < lo:
-                            continue
-                        if not ready:
-                            # the triangle's backward map is affine, source = M (px, py) + K: from the
-                            # barycentric coordinates la (edge BC), lb (edge CA), lc = 1 - la - lb
-                            inv_area = 1.0 / abs(area2)
-                            sxa = x0 + step * i  # source positions of A, B, C (A: the cell's top-left node)
-                            sya = y0 + step * j
-                            sxb = sxa + step
-                            syb = sya + step * tri
-                            sxc = sxa + step * (1 - tri)
-                            syc = sya + step
-                            la_x = -bsg * bdy * inv_area
-                            la_y = bsg * bdx * inv_area
-                            la_0 = bsg * (bdy * bx1 - bdx * by1) * inv_area
-                            lb_x = -csg * cdy * inv_area
-                            lb_y = csg * cdx * inv_area
-                            lb_0 = csg * (cdy * cx1 - cdx * cy1) * inv_area
-                            mxx = la_x * (sxa - sxc) + lb_x * (sxb - sxc)
-                            mxy = la_y * (sxa - sxc) + lb_y * (sxb - sxc)
-                            mx0 = la_0 * (sxa - sxc) + lb_0 * (sxb - sxc) + sxc
-                            myx = la_x * (sya - syc) + lb_x * (syb - syc)
-                            myy = la_y * (sya - syc) + lb_y * (syb - syc)
-                            my0 = la_0 * (sya - syc) + lb_0 * (syb - syc) + syc
-                            ready = True
-                        rx = mxy * py + mx0
-                        ry = myy * py + my0
-                        for px_i in range(lo, hi + 1):
-                            c = count[py_i, px_i]
-                            if c == 0 or (flipped[py_i, px_i] and not tri_flipped):
-                                px = float(px_i)
-                                map_x[py_i, px_i] = rx + mxx * px
-                                map_y[py_i, px_i] = ry + myx * px
-                                flipped[py_i, px_i] = tri_flipped
-                            if c < 65535:
-                                count[py_i, px_i] = c + 1
+                        if lo <= hi:
+                            if not ready0:
+                                m0xx, m0xy, m0x0, m0yx, m0yy, m0y0 = _affine(
+                                    bx1, by1, bdx, bdy, bsg, cx1, cy1, cdx, cdy, csg, area0,
+                                    sx0, sy0, sx0 + step, sy0, sx0 + step, sy0 + step)
+                                ready0 = True
+                            _span(py_i, lo, hi, m0xy * py + m0x0, m0yy * py + m0y0, m0xx, m0yx, fl0,
+                                  map_x, map_y, count, flipped)
+                    if ylo1 <= py_i and py_i <= yhi1:
+                        lo, hi = _clip_row(0, W - 1, py, dx1, dy1, c_sl, dsg * ddy < 0.0, d_lo, d_hi, d_top, W)
+                        lo, hi = _clip_row(lo, hi, py, ex1, ey1, e_sl, esg * edy < 0.0, e_lo, e_hi, e_top, W)
+                        lo, hi = _clip_row(lo, hi, py, gx1, gy1, g_sl, gsg * gdy < 0.0, g_lo, g_hi, g_top, W)
+                        if lo <= hi:
+                            if not ready1:
+                                m1xx, m1xy, m1x0, m1yx, m1yy, m1y0 = _affine(
+                                    ex1, ey1, edx, edy, esg, gx1, gy1, gdx, gdy, gsg, area1,
+                                    sx0, sy0, sx0 + step, sy0 + step, sx0, sy0 + step)
+                                ready1 = True
+                            _span(py_i, lo, hi, m1xy * py + m1x0, m1yy * py + m1y0, m1xx, m1yx, fl1,
+                                  map_x, map_y, count, flipped)
 
 
 #: exact_inverse moves nodes farther than this from the origin (px) in to this distance
