@@ -334,23 +334,26 @@ def _shell_of(d2, inv_shell, nshell):
 @numba.njit(inline="always", fastmath=True, cache=True)
 def _compact(x, y, z, nscan, cpx, cpy, cpz, cnx, cny, cnz, reach2, lpx, lpy, lpz, lnx, lny, lnz, kept):
     """Copy the first ``nscan`` candidates that lie within sqrt(reach2) of (x, y, z) to the
-    front of the ``l*`` arrays, in their order; returns how many. Branch-free (a branch here
-    mispredicts half the time): every candidate's position and index (into ``kept``) is
-    written, the count advances only for those kept; their normals follow in a second loop.
-    Two loops of few arrays each: one loop over all twelve spilled base pointers to the
-    stack (0.65x of its time per scanned candidate, stand-alone, half of them kept)."""
-    m = 0
+    front of the ``l*`` arrays, in their order; returns how many. Three loops, none with a
+    branch (a branch here mispredicts half the time): the distance test of every candidate,
+    a vectorisable loop, into ``kept``; the kept candidates' places, compacted in ``kept`` itself
+    (place m <= j is written after flag j is read); then their positions and normals.
+    """
     for j in range(nscan):
         tx = x - cpx[j]
         ty = y - cpy[j]
         tz = z - cpz[j]
-        lpx[m] = cpx[j]
-        lpy[m] = cpy[j]
-        lpz[m] = cpz[j]
+        kept[j] = np.int64(tx * tx + ty * ty + tz * tz < reach2)
+    m = 0
+    for j in range(nscan):
+        inside = kept[j]
         kept[m] = j
-        m += np.int64(tx * tx + ty * ty + tz * tz < reach2)
+        m += inside
     for t in range(m):
         j = kept[t]
+        lpx[t] = cpx[j]
+        lpy[t] = cpy[j]
+        lpz[t] = cpz[j]
         lnx[t] = cnx[j]
         lny[t] = cny[j]
         lnz[t] = cnz[j]
