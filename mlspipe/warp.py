@@ -388,6 +388,39 @@ def _span(py_i, lo, hi, rx, ry, mxx, myx, tri_flipped, map_x, map_y, count, flip
             count[py_i, px_i] = c + 1
 
 
+@numba.njit(inline="always", cache=True)
+def _slope(e):
+    """dx / dy of an edge from :func:`_edge` (0 for a horizontal edge, which is on no row)."""
+    return e[2] / e[3] if e[3] != 0.0 else 0.0
+
+
+@numba.njit(inline="always", cache=True)
+def _clip_edge(lo, hi, py, e, slope, W):
+    """:func:`_clip_row` by an edge from :func:`_edge`: the inside,
+    s (dx (py - y1) - dy (px - x1)) >= 0, lies at larger px (a left boundary) where s dy < 0."""
+    return _clip_row(lo, hi, py, e[0], e[1], slope, e[4] * e[3] < 0.0, e[5], e[6], e[7], W)
+
+
+@numba.njit(inline="always", cache=True)
+def _tri_row(py_i, e1, s1, e2, s2, e3, s3, ready, m, area2, corners, tri_flipped, map_x, map_y, count, flipped):
+    """Fill row ``py_i`` of the triangle with edges e1 -> e2 -> e3 (A->B, B->C, C->A) and source
+    corners ``corners`` (A, B, C as x, y pairs). Its affine map ``m`` is set up at its first row
+    with pixels (``ready``); returns the two for the next row."""
+    W = count.shape[1]
+    py = float(py_i)
+    lo, hi = _clip_edge(0, W - 1, py, e1, s1, W)
+    lo, hi = _clip_edge(lo, hi, py, e2, s2, W)
+    lo, hi = _clip_edge(lo, hi, py, e3, s3, W)
+    if lo <= hi:
+        if not ready:
+            m = _affine(e2[0], e2[1], e2[2], e2[3], e2[4], e3[0], e3[1], e3[2], e3[3], e3[4], area2,
+                        corners[0], corners[1], corners[2], corners[3], corners[4], corners[5])
+            ready = True
+        mxx, mxy, mx0, myx, myy, my0 = m
+        _span(py_i, lo, hi, mxy * py + mx0, myy * py + my0, mxx, myx, tri_flipped, map_x, map_y, count, flipped)
+    return ready, m
+
+
 @numba.njit(parallel=True, cache=True, error_model="numpy")
 def _raster_kernel(FXf, FYf, nx, ny, x0, y0, step, row_lo, row_hi, nbands, map_x, map_y, count, flipped):
     H, W = count.shape
@@ -424,53 +457,34 @@ def _raster_kernel(FXf, FYf, nx, ny, x0, y0, step, row_lo, row_hi, nbands, map_x
                     ylo0, yhi0 = r1, r0 - 1
                 if not ok1:
                     ylo1, yhi1 = r1, r0 - 1
-                ax1, ay1, adx, ady, asg, a_lo, a_hi, a_top = _edge(FXf, FYf, n00, n10, o0)
-                bx1, by1, bdx, bdy, bsg, b_lo, b_hi, b_top = _edge(FXf, FYf, n10, n11, o0)
-                cx1, cy1, cdx, cdy, csg, c_lo, c_hi, c_top = _edge(FXf, FYf, n11, n00, o0)
-                dx1, dy1, ddx, ddy, dsg, d_lo, d_hi, d_top = _edge(FXf, FYf, n00, n11, o1)  # c's edge
-                ex1, ey1, edx, edy, esg, e_lo, e_hi, e_top = _edge(FXf, FYf, n11, n01, o1)
-                gx1, gy1, gdx, gdy, gsg, g_lo, g_hi, g_top = _edge(FXf, FYf, n01, n00, o1)
-                # the inside, s (dx (py - y1) - dy (px - x1)) >= 0, lies at larger px
-                # (a left boundary) where s dy < 0; horizontal edges are on no row
-                a_sl = adx / ady if ady != 0.0 else 0.0
-                b_sl = bdx / bdy if bdy != 0.0 else 0.0
-                c_sl = cdx / cdy if cdy != 0.0 else 0.0  # also the diagonal's slope in triangle 1
-                e_sl = edx / edy if edy != 0.0 else 0.0
-                g_sl = gdx / gdy if gdy != 0.0 else 0.0
+                ea = _edge(FXf, FYf, n00, n10, o0)  # (x1, y1, dx, dy, sign, ylo, yhi, xtop)
+                eb = _edge(FXf, FYf, n10, n11, o0)
+                ec = _edge(FXf, FYf, n11, n00, o0)
+                ed = _edge(FXf, FYf, n00, n11, o1)  # ec reversed
+                ee = _edge(FXf, FYf, n11, n01, o1)
+                eg = _edge(FXf, FYf, n01, n00, o1)
+                a_sl = _slope(ea)
+                b_sl = _slope(eb)
+                c_sl = _slope(ec)  # also the diagonal's slope in triangle 1
+                e_sl = _slope(ee)
+                g_sl = _slope(eg)
                 fl0 = area0 < 0.0
                 fl1 = area1 < 0.0
                 sx0 = x0 + step * i  # source position of n00
                 sy0 = y0 + step * j
+                corners0 = (sx0, sy0, sx0 + step, sy0, sx0 + step, sy0 + step)  # n00, n10, n11
+                corners1 = (sx0, sy0, sx0 + step, sy0 + step, sx0, sy0 + step)  # n00, n11, n01
                 ready0 = False  # the affine maps, set up at each triangle's first row with pixels
                 ready1 = False
-                m0xx = m0xy = m0x0 = m0yx = m0yy = m0y0 = 0.0
-                m1xx = m1xy = m1x0 = m1yx = m1yy = m1y0 = 0.0
+                m0 = (0.0, 0.0, 0.0, 0.0, 0.0, 0.0)
+                m1 = (0.0, 0.0, 0.0, 0.0, 0.0, 0.0)
                 for py_i in range(min(ylo0, ylo1), max(yhi0, yhi1) + 1):
-                    py = float(py_i)
                     if ylo0 <= py_i and py_i <= yhi0:
-                        lo, hi = _clip_row(0, W - 1, py, ax1, ay1, a_sl, asg * ady < 0.0, a_lo, a_hi, a_top, W)
-                        lo, hi = _clip_row(lo, hi, py, bx1, by1, b_sl, bsg * bdy < 0.0, b_lo, b_hi, b_top, W)
-                        lo, hi = _clip_row(lo, hi, py, cx1, cy1, c_sl, csg * cdy < 0.0, c_lo, c_hi, c_top, W)
-                        if lo <= hi:
-                            if not ready0:
-                                m0xx, m0xy, m0x0, m0yx, m0yy, m0y0 = _affine(
-                                    bx1, by1, bdx, bdy, bsg, cx1, cy1, cdx, cdy, csg, area0,
-                                    sx0, sy0, sx0 + step, sy0, sx0 + step, sy0 + step)
-                                ready0 = True
-                            _span(py_i, lo, hi, m0xy * py + m0x0, m0yy * py + m0y0, m0xx, m0yx, fl0,
-                                  map_x, map_y, count, flipped)
+                        ready0, m0 = _tri_row(py_i, ea, a_sl, eb, b_sl, ec, c_sl, ready0, m0, area0, corners0, fl0,
+                                              map_x, map_y, count, flipped)
                     if ylo1 <= py_i and py_i <= yhi1:
-                        lo, hi = _clip_row(0, W - 1, py, dx1, dy1, c_sl, dsg * ddy < 0.0, d_lo, d_hi, d_top, W)
-                        lo, hi = _clip_row(lo, hi, py, ex1, ey1, e_sl, esg * edy < 0.0, e_lo, e_hi, e_top, W)
-                        lo, hi = _clip_row(lo, hi, py, gx1, gy1, g_sl, gsg * gdy < 0.0, g_lo, g_hi, g_top, W)
-                        if lo <= hi:
-                            if not ready1:
-                                m1xx, m1xy, m1x0, m1yx, m1yy, m1y0 = _affine(
-                                    ex1, ey1, edx, edy, esg, gx1, gy1, gdx, gdy, gsg, area1,
-                                    sx0, sy0, sx0 + step, sy0 + step, sx0, sy0 + step)
-                                ready1 = True
-                            _span(py_i, lo, hi, m1xy * py + m1x0, m1yy * py + m1y0, m1xx, m1yx, fl1,
-                                  map_x, map_y, count, flipped)
+                        ready1, m1 = _tri_row(py_i, ed, c_sl, ee, e_sl, eg, g_sl, ready1, m1, area1, corners1, fl1,
+                                              map_x, map_y, count, flipped)
 
 
 #: exact_inverse moves nodes farther than this from the origin (px) in to this distance
