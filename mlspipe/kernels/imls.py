@@ -334,10 +334,11 @@ def _shell_of(d2, inv_shell, nshell):
 @numba.njit(inline="always", fastmath=True, cache=True)
 def _compact(x, y, z, nscan, cpx, cpy, cpz, cnx, cny, cnz, reach2, lpx, lpy, lpz, lnx, lny, lnz, kept):
     """Copy the first ``nscan`` candidates that lie within sqrt(reach2) of (x, y, z) to the
-    front of the ``l*`` arrays, in their order; returns how many. Three loops, none with a
+    front of the ``l*`` arrays, in their order; returns how many. Four loops, none with a
     branch (a branch here mispredicts half the time): the distance test of every candidate,
     a vectorisable loop, into ``kept``; the kept candidates' places, compacted in ``kept`` itself
-    (place m <= j is written after flag j is read); then their positions and normals.
+    (place m <= j is written after flag j is read); then their positions, then their normals
+    (a copy of six arrays in one loop took 1.3-1.4x as long as these two, stand-alone).
     """
     for j in range(nscan):
         tx = x - cpx[j]
@@ -354,6 +355,8 @@ def _compact(x, y, z, nscan, cpx, cpy, cpz, cnx, cny, cnz, reach2, lpx, lpy, lpz
         lpx[t] = cpx[j]
         lpy[t] = cpy[j]
         lpz[t] = cpz[j]
+    for t in range(m):
+        j = kept[t]
         lnx[t] = cnx[j]
         lny[t] = cny[j]
         lnz[t] = cnz[j]
