@@ -412,7 +412,63 @@ def auto_parameters(vertices: ArrayLike, faces: ArrayLike) -> AutoParameters:
 
 TANGENTIAL_ROUNDS = 4
 TANGENTIAL_WEIGHT = 0.5
+#: a boundary vertex is a corner where the boundary turns by more than 60 degrees (cos 0.5)
+#: between the boundary vertices this many edges away on either side (one edge would make
+#: the noise itself corners)
+_BOUNDARY_CORNER_COS = 0.5
+_BOUNDARY_CORNER_STEPS = 3
 TANGENTIAL_ITERATIONS = 3
+
+
+def _boundary_neighbours(n: int, faces: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The open boundary: its edges are those of a single face.
+
+    Returns ``(on, pairs, pinned)``: the boundary vertices with exactly two boundary
+    neighbours, those two neighbours (an (m, 2) array), and the other boundary vertices
+    (where boundaries meet, or a boundary edge dangles).
+    """
+    f = np.asarray(faces, np.int64)
+    a = np.concatenate([f[:, 0], f[:, 1], f[:, 2]])
+    b = np.concatenate([f[:, 1], f[:, 2], f[:, 0]])
+    keys = np.sort(np.minimum(a, b) * n + np.maximum(a, b))
+    if keys.size == 0:
+        empty = np.zeros(0, np.int64)
+        return empty, np.zeros((0, 2), np.int64), empty
+    first = np.r_[True, keys[1:] != keys[:-1]]
+    starts = np.flatnonzero(first)
+    counts = np.diff(np.r_[starts, keys.size])
+    lo, hi = np.divmod(keys[starts[counts == 1]], n)
+    ends = np.concatenate([lo, hi])
+    other = np.concatenate([hi, lo])
+    order = np.argsort(ends, kind="stable")
+    ends, other = ends[order], other[order]
+    degree = np.bincount(ends, minlength=n)
+    first_of = np.searchsorted(ends, np.arange(n))
+    on = np.flatnonzero(degree == 2)
+    pairs = np.c_[other[first_of[on]], other[first_of[on] + 1]]
+    pinned = np.flatnonzero((degree > 0) & (degree != 2))
+    return on, pairs, pinned
+
+
+def _along_boundary(n: int, on: np.ndarray, pairs: np.ndarray, steps: int) -> np.ndarray:
+    """For each vertex ``on[i]``, the boundary vertices ``steps`` edges away on either side
+    (``pairs[i]`` for one step): an (m, 2) array. A walk stops early at a vertex that is
+    not between exactly two boundary neighbours."""
+    where = np.full(n, -1, np.int64)
+    where[on] = np.arange(on.size)
+    ends = np.empty((on.size, 2), np.int64)
+    for side in (0, 1):
+        prev = on.copy()
+        cur = pairs[:, side].copy()
+        for _ in range(steps - 1):
+            k = where[cur]
+            go = k >= 0
+            a = np.where(go, pairs[np.maximum(k, 0), 0], cur)
+            b = np.where(go, pairs[np.maximum(k, 0), 1], cur)
+            nxt = np.where(a == prev, b, a)
+            prev, cur = np.where(go, cur, prev), np.where(go, nxt, cur)
+        ends[:, side] = cur
+    return ends
 
 
 def _relax_tangentially(vertices, faces, movable, *, rounds, weight, reproject):
@@ -422,11 +478,18 @@ def _relax_tangentially(vertices, faces, movable, *, rounds, weight, reproject):
     and folds triangles. Each round moves every movable vertex by ``weight`` times the
     tangential part of (mean of its neighbours - itself), then projects it onto the
     MLS surface again (``reproject``), so the surface itself is not smoothed further.
+    A vertex of an open boundary moves towards the midpoint of its two boundary
+    neighbours instead, within the surface: the mean of its 1-ring lies inside the
+    surface, and moving there pulled boundaries in by about 0.6 mean edges in 4 rounds.
+    Where the boundary turns by more than 60 degrees, measured 3 edges along it either
+    side (a corner), or where boundaries meet, the vertex stays put.
     """
     n = len(vertices)
     adj = _adjacency(n, faces, itself=False)
     degree = np.asarray(adj.sum(axis=1)).ravel()
     has = degree > 0
+    on, pairs, pinned = _boundary_neighbours(n, faces)
+    reach = _along_boundary(n, on, pairs, _BOUNDARY_CORNER_STEPS)
     out = vertices.copy()
     move = np.zeros(n, bool)
     move[movable] = True
@@ -436,6 +499,17 @@ def _relax_tangentially(vertices, faces, movable, *, rounds, weight, reproject):
         d = np.zeros_like(out)
         d[has] = (adj @ out)[has] / degree[has, None] - out[has]
         d -= np.einsum("ij,ij->i", d, nrm)[:, None] * nrm
+        if on.size:
+            # the boundary curve smoothed within the surface (its straight stretches do not
+            # shrink), except at corners
+            to_mid = 0.5 * (out[pairs[:, 0]] + out[pairs[:, 1]]) - out[on]
+            u = out[on] - out[reach[:, 0]]
+            w = out[reach[:, 1]] - out[on]
+            corner = np.einsum("ij,ij->i", u, w) <= _BOUNDARY_CORNER_COS * np.linalg.norm(u, axis=1) * np.linalg.norm(
+                w, axis=1)
+            to_mid[corner] = 0.0
+            d[on] = to_mid - np.einsum("ij,ij->i", to_mid, nrm[on])[:, None] * nrm[on]
+        d[pinned] = 0.0
         sel = np.flatnonzero(move & ok)
         moved = out[sel] + weight * d[sel]
         res = reproject(moved)

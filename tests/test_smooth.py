@@ -423,6 +423,71 @@ def test_tangential_relaxation_unfolds_and_stays_on_the_surface():
         smooth_arrays(noisy.vertices, noisy.faces, tangential=-1)
 
 
+def _grid_mesh(n=40):
+    """A flat n x n grid of the unit square in z = 0, two triangles per cell."""
+    xs = np.linspace(0.0, 1.0, n)
+    X, Y = np.meshgrid(xs, xs)
+    v = np.c_[X.ravel(), Y.ravel(), np.zeros(n * n)]
+    a = (np.arange(n - 1)[None, :] + n * np.arange(n - 1)[:, None]).ravel()
+    f = np.r_[np.c_[a, a + 1, a + n + 1], np.c_[a, a + n + 1, a + n]]
+    return v, f
+
+
+def test_boundary_neighbours():
+    from mlspipe.meshes import _boundary_neighbours
+
+    # a quad of two triangles: four boundary vertices, each between two others
+    on, pairs, pinned = _boundary_neighbours(4, np.array([[0, 1, 2], [0, 2, 3]]))
+    assert on.tolist() == [0, 1, 2, 3] and pinned.size == 0
+    assert [sorted(p) for p in pairs.tolist()] == [[1, 3], [0, 2], [1, 3], [0, 2]]
+    # two triangles touching at vertex 0 (a bow tie): 0 has four boundary neighbours, pinned
+    on, pairs, pinned = _boundary_neighbours(5, np.array([[0, 1, 2], [0, 3, 4]]))
+    assert on.tolist() == [1, 2, 3, 4] and pinned.tolist() == [0]
+    # three edges along the boundary of a 5 x 5 grid (rows of 5 vertices), both ways
+    from mlspipe.meshes import _along_boundary
+
+    v, f = _grid_mesh(5)
+    on, pairs, pinned = _boundary_neighbours(len(v), f)
+    ends = {int(a): sorted(b.tolist()) for a, b in zip(on, _along_boundary(len(v), on, pairs, 3))}
+    assert ends[2] == [5, 9] and ends[0] == [3, 15] and ends[10] == [1, 21] and 12 not in ends
+    # a closed surface has no boundary
+    sphere = make_primitive("sphere", resolution=10)
+    on, pairs, pinned = _boundary_neighbours(len(sphere.vertices), sphere.faces)
+    assert on.size == 0 and pinned.size == 0
+
+
+def test_automatic_mode_keeps_open_boundaries_in_place():
+    # The relaxation moved every vertex towards the mean of its 1-ring, which for a boundary
+    # vertex lies inside the surface: the automatic mode pulled open boundaries in by
+    # 0.63 mean edges (max 0.78) on this grid, and the hemisphere's rim up by 0.77 edges.
+    # Boundary vertices now move towards the midpoint of their boundary neighbours, and
+    # corners stay: measured -0.0008 (max 0.019) edges here, 0.032 for the rim.
+    v, f = _grid_mesh()
+    e = mean_edge_length(v, f)
+    rng = np.random.default_rng(3)
+    noisy = v + np.c_[np.zeros((len(v), 2)), rng.normal(scale=0.3 * e, size=len(v))]  # along z only
+    out = smooth_arrays(noisy, f).vertices
+    edge = np.flatnonzero((v[:, 0] == 0) | (v[:, 0] == 1) | (v[:, 1] == 0) | (v[:, 1] == 1))
+    inward = np.minimum.reduce([out[edge, 0], 1 - out[edge, 0], out[edge, 1], 1 - out[edge, 1]])
+    assert inward.mean() < 0.05 * e and np.abs(inward).max() < 0.15 * e
+    assert np.sqrt(np.mean(out[:, 2] ** 2)) < 0.3 * np.sqrt(np.mean(noisy[:, 2] ** 2))  # and it still denoises
+    # with noise in every direction no face folds over (z-normals stay positive), also at
+    # the boundary, whose vertices' jitter across it is smoothed along the boundary curve
+    noisy = v + rng.normal(scale=0.3 * e, size=v.shape)
+    out = smooth_arrays(noisy, f).vertices
+    fn = np.cross(out[f[:, 1]] - out[f[:, 0]], out[f[:, 2]] - out[f[:, 0]])
+    assert np.all(fn[:, 2] > 0)
+    # an open hemisphere: its rim stays at the equator (pulled up by 0.76 edges before)
+    s = make_primitive("sphere", resolution=40)
+    keep = s.vertices[:, 2] > 0.0
+    index = np.cumsum(keep) - 1
+    hv, hf = s.vertices[keep], index[s.faces[keep[s.faces].all(axis=1)]]
+    he = mean_edge_length(hv, hf)
+    out = smooth_arrays(hv + np.random.default_rng(6).normal(scale=0.3 * he, size=hv.shape), hf).vertices
+    rim = np.flatnonzero(hv[:, 2] < 0.5 * he)
+    assert abs(out[rim, 2].mean() - hv[rim, 2].mean()) < 0.1 * he
+
+
 def test_given_sigma_uses_exactly_the_file_normals(rng):
     plane = np.c_[rng.uniform(-1, 1, (400, 2)), np.zeros(400)]
     from scipy.spatial import Delaunay
