@@ -427,7 +427,8 @@ def _boundary_neighbours(n: int, faces: np.ndarray) -> tuple[np.ndarray, np.ndar
     neighbours, those two neighbours (an (m, 2) array), and the other boundary vertices
     (where boundaries meet, or a boundary edge dangles).
     """
-    f = np.asarray(faces, np.int64)
+    f = np.asarray(faces, np.int64).reshape(-1, 3)
+    f = f[(f[:, 0] != f[:, 1]) & (f[:, 1] != f[:, 2]) & (f[:, 2] != f[:, 0])]  # degenerate faces bound nothing
     a = np.concatenate([f[:, 0], f[:, 1], f[:, 2]])
     b = np.concatenate([f[:, 1], f[:, 2], f[:, 0]])
     keys = np.sort(np.minimum(a, b) * n + np.maximum(a, b))

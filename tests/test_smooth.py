@@ -443,6 +443,9 @@ def test_boundary_neighbours():
     # two triangles touching at vertex 0 (a bow tie): 0 has four boundary neighbours, pinned
     on, pairs, pinned = _boundary_neighbours(5, np.array([[0, 1, 2], [0, 3, 4]]))
     assert on.tolist() == [1, 2, 3, 4] and pinned.tolist() == [0]
+    # a degenerate face (a repeated corner) bounds nothing
+    on, pairs, pinned = _boundary_neighbours(4, np.array([[0, 1, 2], [0, 2, 3], [1, 1, 2]]))
+    assert on.tolist() == [0, 1, 2, 3] and pinned.size == 0 and not np.any(pairs == on[:, None])
     # three edges along the boundary of a 5 x 5 grid (rows of 5 vertices), both ways
     from mlspipe.meshes import _along_boundary
 
