@@ -40,7 +40,7 @@ from typing import Any, Callable, NamedTuple
 
 import numpy as np
 
-from ._typing import ArrayLike, FloatArray
+from ._typing import ArrayLike, BoolArray, FloatArray
 from .io import TriMesh
 from .kernels import mesh as _mesh
 
@@ -472,6 +472,18 @@ def _along_boundary(n: int, on: np.ndarray, pairs: np.ndarray, steps: int) -> np
     return ends
 
 
+def _turns(u: FloatArray, w: FloatArray) -> BoolArray:
+    """Where the direction turns from ``u`` to ``w`` by more than the corner angle (or one is 0)."""
+    return np.einsum("ij,ij->i", u, w) <= _BOUNDARY_CORNER_COS * np.linalg.norm(u, axis=1) * np.linalg.norm(w, axis=1)
+
+
+def _folded(x: FloatArray, faces: np.ndarray, up: FloatArray) -> BoolArray:
+    """Faces whose normal points against ``up`` (one vector per face), or of zero area."""
+    a = x[faces]
+    normal = np.cross(a[:, 1] - a[:, 0], a[:, 2] - a[:, 0])
+    return np.einsum("ij,ij->i", normal, up) <= 0.0
+
+
 def _relax_tangentially(vertices, faces, movable, *, rounds, weight, reproject):
     """Even out the vertices within the surface, then put them back on it.
 
@@ -482,8 +494,12 @@ def _relax_tangentially(vertices, faces, movable, *, rounds, weight, reproject):
     A vertex of an open boundary moves towards the midpoint of its two boundary
     neighbours instead, within the surface: the mean of its 1-ring lies inside the
     surface, and moving there pulled boundaries in by about 0.6 mean edges in 4 rounds.
-    Where the boundary turns by more than 60 degrees, measured 3 edges along it either
-    side (a corner), or where boundaries meet, the vertex stays put.
+    At a corner (the boundary turns by more than 60 degrees both between its two boundary
+    neighbours and between the boundary vertices 3 edges away on either side: noise makes
+    the first alone turn, small holes the second) it only slides along the boundary; where boundaries meet
+    it makes no tangential move. A boundary vertex whose move folded a face that touches
+    the boundary (its normal against its corners' vertex normals, where it was not before
+    the round) goes back to where the round found it.
     """
     n = len(vertices)
     adj = _adjacency(n, faces, itself=False)
@@ -491,6 +507,10 @@ def _relax_tangentially(vertices, faces, movable, *, rounds, weight, reproject):
     has = degree > 0
     on, pairs, pinned = _boundary_neighbours(n, faces)
     reach = _along_boundary(n, on, pairs, _BOUNDARY_CORNER_STEPS)
+    boundary = np.zeros(n, bool)
+    boundary[on] = True
+    boundary[pinned] = True
+    near = faces[boundary[faces].any(axis=1)]  # the faces the fold guard watches
     out = vertices.copy()
     move = np.zeros(n, bool)
     move[movable] = True
@@ -500,22 +520,39 @@ def _relax_tangentially(vertices, faces, movable, *, rounds, weight, reproject):
         d = np.zeros_like(out)
         d[has] = (adj @ out)[has] / degree[has, None] - out[has]
         d -= np.einsum("ij,ij->i", d, nrm)[:, None] * nrm
+        up = nrm[near].sum(axis=1)
+        folded_before = _folded(out, near, up)
+        # the corners of a folded face keep the 1-ring move, which unfolds it
+        unfold = np.zeros(n, bool)
+        unfold[near[folded_before].ravel()] = True
         if on.size:
             # the boundary curve smoothed within the surface (its straight stretches do not
-            # shrink), except at corners
-            to_mid = 0.5 * (out[pairs[:, 0]] + out[pairs[:, 1]]) - out[on]
-            u = out[on] - out[reach[:, 0]]
-            w = out[reach[:, 1]] - out[on]
-            corner = np.einsum("ij,ij->i", u, w) <= _BOUNDARY_CORNER_COS * np.linalg.norm(u, axis=1) * np.linalg.norm(
-                w, axis=1)
-            to_mid[corner] = 0.0
-            d[on] = to_mid - np.einsum("ij,ij->i", to_mid, nrm[on])[:, None] * nrm[on]
-        d[pinned] = 0.0
+            # shrink); at corners only a slide along it
+            b0, b1 = out[pairs[:, 0]], out[pairs[:, 1]]
+            to_mid = 0.5 * (b0 + b1) - out[on]
+            corner = _turns(out[on] - b0, b1 - out[on]) & _turns(out[on] - out[reach[:, 0]], out[reach[:, 1]] - out[on])
+            t = b1 - b0
+            length = np.linalg.norm(t, axis=1, keepdims=True)
+            t = np.divide(t, length, out=np.zeros_like(t), where=length > 0)
+            to_mid[corner] = np.einsum("ij,ij->i", to_mid[corner], t[corner])[:, None] * t[corner]
+            keep_ring = unfold[on]
+            to_mid = to_mid - np.einsum("ij,ij->i", to_mid, nrm[on])[:, None] * nrm[on]
+            d[on[~keep_ring]] = to_mid[~keep_ring]
+        d[pinned[~unfold[pinned]]] = 0.0
         sel = np.flatnonzero(move & ok)
+        start = out.copy()
         moved = out[sel] + weight * d[sel]
         res = reproject(moved)
         keep = res.defined
         out[sel[keep]] = res.positions[keep]
+        if near.size:
+            for _ in range(3):
+                new = _folded(out, near, up) & ~folded_before
+                if not new.any():
+                    break
+                back = near[new].ravel()
+                back = back[boundary[back]]
+                out[back] = start[back]
     log.info("tangential relaxation: %d rounds (weight %g), each followed by a projection", rounds, weight)
     return out
 

@@ -464,7 +464,7 @@ def test_automatic_mode_keeps_open_boundaries_in_place():
     # vertex lies inside the surface: the automatic mode pulled open boundaries in by
     # 0.63 mean edges (max 0.78) on this grid, and the hemisphere's rim up by 0.77 edges.
     # Boundary vertices now move towards the midpoint of their boundary neighbours, and
-    # corners stay: measured -0.0008 (max 0.019) edges here, 0.032 for the rim.
+    # corners only slide: measured -0.0007 (max 0.014) edges here, 0.062 for the rim.
     v, f = _grid_mesh()
     e = mean_edge_length(v, f)
     rng = np.random.default_rng(3)
@@ -489,6 +489,25 @@ def test_automatic_mode_keeps_open_boundaries_in_place():
     out = smooth_arrays(hv + np.random.default_rng(6).normal(scale=0.3 * he, size=hv.shape), hf).vertices
     rim = np.flatnonzero(hv[:, 2] < 0.5 * he)
     assert abs(out[rim, 2].mean() - hv[rim, 2].mean()) < 0.1 * he
+
+
+def test_automatic_mode_at_a_jagged_hole():
+    # A round hole cut out of a clean grid has a staircase boundary with "ear" triangles
+    # (a boundary vertex in one face only). Moving every boundary vertex towards its
+    # boundary neighbours' midpoint alone folded 4 of them (all three corners converge);
+    # the fold guard sends such moves back. The old 1-ring rule folded none but widened
+    # the hole by 0.36 mean edges. Measured now: no fold, the hole's rim -0.058 edges.
+    v, f = _grid_mesh()
+    f = f[np.linalg.norm(v[f].mean(axis=1)[:, :2] - 0.5, axis=1) > 4.5 / 39]
+    used = np.unique(f)
+    v, f = v[used], np.searchsorted(used, f)
+    e = mean_edge_length(v, f)
+    out = smooth_arrays(v, f).vertices
+    normal_z = np.cross(out[f[:, 1]] - out[f[:, 0]], out[f[:, 2]] - out[f[:, 0]])[:, 2]
+    assert np.all(normal_z > 0)
+    rim = np.flatnonzero(np.linalg.norm(v[:, :2] - 0.5, axis=1) < 6 / 39)
+    radial = np.linalg.norm(out[rim, :2] - 0.5, axis=1) - np.linalg.norm(v[rim, :2] - 0.5, axis=1)
+    assert abs(radial.mean()) < 0.15 * e
 
 
 def test_given_sigma_uses_exactly_the_file_normals(rng):
