@@ -496,10 +496,11 @@ def _relax_tangentially(vertices, faces, movable, *, rounds, weight, reproject):
     surface, and moving there pulled boundaries in by about 0.6 mean edges in 4 rounds.
     At a corner (the boundary turns by more than 60 degrees both between its two boundary
     neighbours and between the boundary vertices 3 edges away on either side: noise makes
-    the first alone turn, small holes the second) it only slides along the boundary; where boundaries meet
-    it makes no tangential move. A boundary vertex whose move folded a face that touches
-    the boundary (its normal against its corners' vertex normals, where it was not before
-    the round) goes back to where the round found it.
+    the first alone turn, small holes the second) it only slides along the boundary;
+    where boundaries meet it makes no tangential move. The corners of a face that is
+    folded at the start of a round (its normal against its corners' vertex normals) keep
+    the 1-ring move, which unfolds it, and a boundary vertex whose move folded a face
+    that touches the boundary goes back to where the round found it.
     """
     n = len(vertices)
     adj = _adjacency(n, faces, itself=False)
