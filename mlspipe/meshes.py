@@ -413,8 +413,8 @@ def auto_parameters(vertices: ArrayLike, faces: ArrayLike) -> AutoParameters:
 TANGENTIAL_ROUNDS = 4
 TANGENTIAL_WEIGHT = 0.5
 #: a boundary vertex is a corner where the boundary turns by more than 60 degrees (cos 0.5)
-#: between the boundary vertices this many edges away on either side (one edge would make
-#: the noise itself corners)
+#: both between its boundary neighbours and between the boundary vertices this many edges
+#: away on either side (the first test alone makes noise corners, the second small holes)
 _BOUNDARY_CORNER_COS = 0.5
 _BOUNDARY_CORNER_STEPS = 3
 TANGENTIAL_ITERATIONS = 3
