@@ -189,6 +189,15 @@ def _sorted_unique(keys: np.ndarray) -> np.ndarray:
     return keys[np.r_[True, keys[1:] != keys[:-1]]] if keys.size else keys
 
 
+def _edge_keys(faces: np.ndarray, n: int) -> np.ndarray:
+    """Each face side as one int64 key ``lo * n + hi`` of its two vertices (an edge shared by
+    two faces appears twice; about 50x faster to deduplicate on 1M faces than
+    ``np.unique(axis=0)`` on the sorted pairs)."""
+    f = np.asarray(faces, np.int64)
+    g = np.roll(f, -1, axis=1)
+    return (np.minimum(f, g) * n + np.maximum(f, g)).ravel()
+
+
 def mean_edge_length(vertices: ArrayLike, faces: ArrayLike | None = None) -> float:
     """Mean length of the mesh's edges (each undirected edge counted once).
 
@@ -199,11 +208,8 @@ def mean_edge_length(vertices: ArrayLike, faces: ArrayLike | None = None) -> flo
     v, f = _vertices_faces(vertices, faces)
     if f.size == 0:
         raise ValueError("the mesh has no faces, so no edge length to derive a scale from; give sigma")
-    # each undirected edge once, as one int64 key lo * n + hi: 50x faster on 1M faces than
-    # np.unique(axis=0) on the sorted pairs
-    g = np.roll(f, -1, axis=1)
     n = max(len(v), 1)
-    a, b = np.divmod(_sorted_unique(np.minimum(f, g).ravel() * n + np.maximum(f, g).ravel()), n)
+    a, b = np.divmod(_sorted_unique(_edge_keys(f, n)), n)  # each undirected edge once
     length = float(np.linalg.norm(v[a] - v[b], axis=1).mean())
     if not length > 0:
         raise ValueError("all edges have zero length")
@@ -429,9 +435,7 @@ def _boundary_neighbours(n: int, faces: np.ndarray) -> tuple[np.ndarray, np.ndar
     """
     f = np.asarray(faces, np.int64).reshape(-1, 3)
     f = f[(f[:, 0] != f[:, 1]) & (f[:, 1] != f[:, 2]) & (f[:, 2] != f[:, 0])]  # degenerate faces bound nothing
-    a = np.concatenate([f[:, 0], f[:, 1], f[:, 2]])
-    b = np.concatenate([f[:, 1], f[:, 2], f[:, 0]])
-    keys = np.sort(np.minimum(a, b) * n + np.maximum(a, b))
+    keys = np.sort(_edge_keys(f, n))
     if keys.size == 0:
         empty = np.zeros(0, np.int64)
         return empty, np.zeros((0, 2), np.int64), empty
@@ -521,11 +525,13 @@ def _relax_tangentially(vertices, faces, movable, *, rounds, weight, reproject):
         d = np.zeros_like(out)
         d[has] = (adj @ out)[has] / degree[has, None] - out[has]
         d -= np.einsum("ij,ij->i", d, nrm)[:, None] * nrm
-        up = nrm[near].sum(axis=1)
-        folded_before = _folded(out, near, up)
-        # the corners of a folded face keep the 1-ring move, which unfolds it
-        unfold = np.zeros(n, bool)
-        unfold[near[folded_before].ravel()] = True
+        if near.size:  # an open boundary
+            start = out.copy()
+            up = nrm[near].sum(axis=1)
+            folded_before = _folded(out, near, up)
+            # the corners of a folded face keep the 1-ring move, which unfolds it
+            unfold = np.zeros(n, bool)
+            unfold[near[folded_before].ravel()] = True
         if on.size:
             # the boundary curve smoothed within the surface (its straight stretches do not
             # shrink); at corners only a slide along it
@@ -539,9 +545,9 @@ def _relax_tangentially(vertices, faces, movable, *, rounds, weight, reproject):
             keep_ring = unfold[on]
             to_mid = to_mid - np.einsum("ij,ij->i", to_mid, nrm[on])[:, None] * nrm[on]
             d[on[~keep_ring]] = to_mid[~keep_ring]
-        d[pinned[~unfold[pinned]]] = 0.0
+        if pinned.size:
+            d[pinned[~unfold[pinned]]] = 0.0
         sel = np.flatnonzero(move & ok)
-        start = out.copy()
         moved = out[sel] + weight * d[sel]
         res = reproject(moved)
         keep = res.defined
