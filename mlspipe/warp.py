@@ -286,10 +286,11 @@ __all__.append("mls_transform")
 def _edge(FXf, FYf, n1, n2, o):
     """Edge n1 -> n2 of a triangle of orientation o, in canonical form (lower node index first).
 
-    Returns (x1, y1, dx, dy, s, ylo, yhi, xtop): the triangle's edge function times o is
-    s * (dx (py - y1) - dy (px - x1)), computed with the same operations by both
-    triangles that share the edge; the edge spans rows ylo <= py < yhi, and xtop is the x
-    of its upper end (the one at ylo).
+    Returns (x1, y1, dx, dy, s, ylo, yhi, xtop, slope): the triangle's edge function times
+    o is s * (dx (py - y1) - dy (px - x1)), computed with the same operations by both
+    triangles that share the edge; the edge spans rows ylo <= py < yhi, xtop is the x of
+    its upper end (the one at ylo), and slope = dx / dy (0 for a horizontal edge, which is
+    on no row).
     """
     if n1 < n2:
         a = n1
@@ -303,7 +304,9 @@ def _edge(FXf, FYf, n1, n2, o):
     y1 = FYf[a]
     x2 = FXf[b]
     y2 = FYf[b]
-    return x1, y1, x2 - x1, y2 - y1, s, min(y1, y2), max(y1, y2), x1 if y1 <= y2 else x2
+    dx = x2 - x1
+    dy = y2 - y1
+    return x1, y1, dx, dy, s, min(y1, y2), max(y1, y2), x1 if y1 <= y2 else x2, dx / dy if dy != 0.0 else 0.0
 
 
 @numba.njit(cache=True, error_model="numpy", inline="always")
@@ -389,28 +392,22 @@ def _span(py_i, lo, hi, rx, ry, mxx, myx, tri_flipped, map_x, map_y, count, flip
 
 
 @numba.njit(inline="always", cache=True)
-def _slope(e):
-    """dx / dy of an edge from :func:`_edge` (0 for a horizontal edge, which is on no row)."""
-    return e[2] / e[3] if e[3] != 0.0 else 0.0
-
-
-@numba.njit(inline="always", cache=True)
-def _clip_edge(lo, hi, py, e, slope, W):
+def _clip_edge(lo, hi, py, e, W):
     """:func:`_clip_row` by an edge from :func:`_edge`: the inside,
     s (dx (py - y1) - dy (px - x1)) >= 0, lies at larger px (a left boundary) where s dy < 0."""
-    return _clip_row(lo, hi, py, e[0], e[1], slope, e[4] * e[3] < 0.0, e[5], e[6], e[7], W)
+    return _clip_row(lo, hi, py, e[0], e[1], e[8], e[4] * e[3] < 0.0, e[5], e[6], e[7], W)
 
 
 @numba.njit(inline="always", cache=True)
-def _tri_row(py_i, e1, s1, e2, s2, e3, s3, ready, m, area2, corners, tri_flipped, map_x, map_y, count, flipped):
+def _tri_row(py_i, e1, e2, e3, ready, m, area2, corners, tri_flipped, map_x, map_y, count, flipped):
     """Fill row ``py_i`` of the triangle with edges e1 -> e2 -> e3 (A->B, B->C, C->A) and source
     corners ``corners`` (A, B, C as x, y pairs). Its affine map ``m`` is set up at its first row
     with pixels (``ready``); returns the two for the next row."""
     W = count.shape[1]
     py = float(py_i)
-    lo, hi = _clip_edge(0, W - 1, py, e1, s1, W)
-    lo, hi = _clip_edge(lo, hi, py, e2, s2, W)
-    lo, hi = _clip_edge(lo, hi, py, e3, s3, W)
+    lo, hi = _clip_edge(0, W - 1, py, e1, W)
+    lo, hi = _clip_edge(lo, hi, py, e2, W)
+    lo, hi = _clip_edge(lo, hi, py, e3, W)
     if lo <= hi:
         if not ready:
             m = _affine(e2[0], e2[1], e2[2], e2[3], e2[4], e3[0], e3[1], e3[2], e3[3], e3[4], area2,
@@ -457,17 +454,12 @@ def _raster_kernel(FXf, FYf, nx, ny, x0, y0, step, row_lo, row_hi, nbands, map_x
                     ylo0, yhi0 = r1, r0 - 1
                 if not ok1:
                     ylo1, yhi1 = r1, r0 - 1
-                ea = _edge(FXf, FYf, n00, n10, o0)  # (x1, y1, dx, dy, sign, ylo, yhi, xtop)
+                ea = _edge(FXf, FYf, n00, n10, o0)  # (x1, y1, dx, dy, sign, ylo, yhi, xtop, slope)
                 eb = _edge(FXf, FYf, n10, n11, o0)
                 ec = _edge(FXf, FYf, n11, n00, o0)
-                ed = _edge(FXf, FYf, n00, n11, o1)  # ec reversed
+                ed = _edge(FXf, FYf, n00, n11, o1)  # ec with the other orientation
                 ee = _edge(FXf, FYf, n11, n01, o1)
                 eg = _edge(FXf, FYf, n01, n00, o1)
-                a_sl = _slope(ea)
-                b_sl = _slope(eb)
-                c_sl = _slope(ec)  # also the diagonal's slope in triangle 1
-                e_sl = _slope(ee)
-                g_sl = _slope(eg)
                 fl0 = area0 < 0.0
                 fl1 = area1 < 0.0
                 sx0 = x0 + step * i  # source position of n00
@@ -480,10 +472,10 @@ def _raster_kernel(FXf, FYf, nx, ny, x0, y0, step, row_lo, row_hi, nbands, map_x
                 m1 = (0.0, 0.0, 0.0, 0.0, 0.0, 0.0)
                 for py_i in range(min(ylo0, ylo1), max(yhi0, yhi1) + 1):
                     if ylo0 <= py_i and py_i <= yhi0:
-                        ready0, m0 = _tri_row(py_i, ea, a_sl, eb, b_sl, ec, c_sl, ready0, m0, area0, corners0, fl0,
+                        ready0, m0 = _tri_row(py_i, ea, eb, ec, ready0, m0, area0, corners0, fl0,
                                               map_x, map_y, count, flipped)
                     if ylo1 <= py_i and py_i <= yhi1:
-                        ready1, m1 = _tri_row(py_i, ed, c_sl, ee, e_sl, eg, g_sl, ready1, m1, area1, corners1, fl1,
+                        ready1, m1 = _tri_row(py_i, ed, ee, eg, ready1, m1, area1, corners1, fl1,
                                               map_x, map_y, count, flipped)
 
 
