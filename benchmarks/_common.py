@@ -219,6 +219,27 @@ def _probe_kernel(n):
     return total
 
 
+_last_stat: list[int] | None = None
+
+
+def _cpu_times() -> list[int] | None:
+    """The machine's aggregate CPU times from ``/proc/stat`` (jiffies), or None off Linux."""
+    try:
+        with open("/proc/stat") as fh:
+            first = fh.readline().split()
+    except OSError:
+        return None
+    return [int(x) for x in first[1:]] if first and first[0] == "cpu" else None
+
+
+def _steal(before: list[int] | None, after: list[int] | None) -> str:
+    """The share of CPU time the hypervisor gave to other guests between two readings."""
+    if not before or not after or len(before) < 8:
+        return "steal n/a"
+    total = sum(after[:8]) - sum(before[:8])  # guest times are already in user and nice
+    return f"steal {100.0 * (after[7] - before[7]) / total:.1f}%" if total > 0 else "steal n/a"
+
+
 def core_probe(n: int = 1 << 26, repeat: int = 7) -> str:
     """One line: a fixed compute loop on 1 thread and on all threads, fastest of ``repeat``.
 
@@ -226,8 +247,12 @@ def core_probe(n: int = 1 << 26, repeat: int = 7) -> str:
     core is sometimes not fully ours (the parallel speed-up then drops well below 2),
     and every multi-threaded number of the run with it, while single-threaded
     references (MeshLab's filters) hardly change. The line also names numba's
-    threading layer (OpenMP where libgomp is installed, else numba's work queue).
+    threading layer (OpenMP where libgomp is installed, else numba's work queue) and the
+    CPU time stolen by the hypervisor (``/proc/stat``) since the previous probe (the
+    first probe: during itself), so a run on a contended host shows as one.
     """
+    global _last_stat
+    start = _cpu_times()
     threads = numba.get_num_threads()
     _probe_kernel(1024)
     times = {}
@@ -242,9 +267,13 @@ def core_probe(n: int = 1 << 26, repeat: int = 7) -> str:
             times[t] = best
     finally:
         numba.set_num_threads(threads)
+    now = _cpu_times()
+    steal = _steal(_last_stat if _last_stat is not None else start, now)
+    since = "since the last probe" if _last_stat is not None else "during the probe"
+    _last_stat = now
     return (f"core probe: 1 thread {times[1] * 1e3:.1f} ms, {threads} threads {times[threads] * 1e3:.1f} ms "
             f"(speed-up {times[1] / times[threads]:.2f}, {numba.threading_layer()} layer), "
-            f"load average {os.getloadavg()[0]:.2f}")
+            f"load average {os.getloadavg()[0]:.2f}, CPU {steal} {since}")
 
 
 def bunny_levels(levels: int = 3):
