@@ -79,7 +79,9 @@ class SmoothResult(NamedTuple):
         ``mean_edge``, ``undefined`` (vertices that stayed put because no sample
         was within reach), ``researched`` and ``relisted`` (queries searched again, and new
         local lists made without a search, :class:`mlspipe.mls.IMLSProjection`),
-        ``bias_correction`` (as applied), ``method``; ``welded`` where vertices at one
+        ``bias_correction`` (as applied), ``method``, ``folded`` (faces of the result whose
+        normal points against the normals that defined f at their corners; a warning
+        is logged above 0.5% of the faces); ``welded`` where vertices at one
         position were merged for the computation (normals from the faces; the other
         counts are then of the merged positions).
     """
@@ -488,6 +490,30 @@ def _folded(x: FloatArray, faces: np.ndarray, up: FloatArray) -> BoolArray:
     return np.einsum("ij,ij->i", normal, up) <= 0.0
 
 
+#: Share of folded faces above which :func:`smooth_arrays` warns (the noisy bunny: 0.03%).
+_FOLDED_WARN = 0.005
+
+
+def _count_folded(out: FloatArray, v: FloatArray, faces: np.ndarray, nrm: FloatArray, info: dict, *,
+                  warn: bool) -> None:
+    """Count the faces of the result folded against the normals that defined f (the sum of
+    their corners'), skipping faces without such a normal or of zero area in the input;
+    store it in ``info["folded"]`` and, with ``warn``, warn when it is more than
+    ``_FOLDED_WARN`` of them."""
+    if not faces.size:
+        info["folded"] = 0
+        return
+    up = nrm[faces].sum(axis=1)
+    a = v[faces]
+    counted = (np.einsum("ij,ij->i", up, up) > 0) & np.any(np.cross(a[:, 1] - a[:, 0], a[:, 2] - a[:, 0]) != 0, axis=1)
+    folded = int(np.count_nonzero(_folded(out, faces, up) & counted))
+    info["folded"] = folded
+    if warn and folded > _FOLDED_WARN * max(int(counted.sum()), 1):
+        log.warning("%d of %d faces (%.1f%%) of the result are folded against the surface's normals (detail of "
+                    "about sigma in size smoothed away, or noise left folded); on a clean mesh try a smaller sigma",
+                    folded, int(counted.sum()), 100.0 * folded / counted.sum())
+
+
 def _relax_tangentially(vertices, faces, movable, *, rounds, weight, reproject):
     """Even out the vertices within the surface, then put them back on it.
 
@@ -679,6 +705,7 @@ def _smooth_rimls(v, f, normals, *, sigma, iterations, normal_mode, cutoff, prog
                 converged=int(last.converged.sum()))
     if info["undefined"]:
         log.info("%d vertices had no sample within reach and stayed where they were", info["undefined"])
+    _count_folded(out, v, f, nrm, info, warn=True)
     out_n, ok = vertex_normals(out, f) if f.size else (nrm.copy(), valid)
     if not ok.all():
         out_n[~ok] = 0.0  # no normal (zero rows), not a made-up one
@@ -849,6 +876,7 @@ def smooth_arrays(vertices: ArrayLike, faces: ArrayLike, normals: ArrayLike | No
     if info["without_normal"]:
         log.info("%d vertices have no normal (isolated or on degenerate faces) and were not moved",
                  info["without_normal"])
+    _count_folded(out, v, f, nrm, info, warn=iterations > 0 or bool(tangential))
     out_n, ok = vertex_normals(out, f)
     if not ok.all():
         out_n[~ok] = nrm[~ok]  # the normal that defined f there, or a zero row: none (not made up)

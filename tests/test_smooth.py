@@ -3,6 +3,7 @@ loop, isolated vertices, object round trips and the ``mlspipe smooth`` command."
 
 from __future__ import annotations
 
+import json
 import numpy as np
 import pytest
 
@@ -419,6 +420,11 @@ def test_tangential_relaxation_unfolds_and_stays_on_the_surface():
     # and the radius is as good as without relaxation (the surface itself is not smoothed further)
     rms = lambda v: np.sqrt(np.mean((np.linalg.norm(v, axis=1) - 1) ** 2))  # noqa: E731
     assert rms(relaxed.vertices) <= 1.1 * rms(plain.vertices)
+    # the result's folded faces are counted: none after relaxation, about those turned
+    # against the sphere's own normals without it (the refined normals are ~radial)
+    turned = np.einsum("ij,ij->i", face_normals(plain.vertices, clean.faces), plain.vertices[clean.faces].mean(axis=1))
+    assert relaxed.info["folded"] == 0
+    assert abs(plain.info["folded"] - np.count_nonzero(turned <= 0)) <= 0.05 * np.count_nonzero(turned <= 0)
     with pytest.raises(ValueError, match="tangential"):
         smooth_arrays(noisy.vertices, noisy.faces, tangential=-1)
 
@@ -431,6 +437,44 @@ def _grid_mesh(n=40):
     a = (np.arange(n - 1)[None, :] + n * np.arange(n - 1)[:, None]).ravel()
     f = np.r_[np.c_[a, a + 1, a + n + 1], np.c_[a, a + n + 1, a + n]]
     return v, f
+
+
+def test_folded_faces_are_counted_and_warned_about(caplog):
+    from mlspipe.meshes import _count_folded
+
+    def turned(x):  # brute force: the faces of this +z grid whose normal does not point up
+        a = x[f]
+        return np.cross(a[:, 1] - a[:, 0], a[:, 2] - a[:, 0])[:, 2] <= 0
+
+    v, f = _grid_mesh(21)  # 800 faces, all facing +z; the warning starts above 4 folded
+    up = np.tile([0.0, 0.0, 1.0], (len(v), 1))
+    out = v.copy()
+    out[[100, 220, 300], 0] += 0.12  # each past its right neighbour (0.05 away): 6 faces turn over
+    assert np.count_nonzero(turned(out)) == 6
+    info = {}
+    with caplog.at_level("WARNING", logger="mlspipe"):
+        _count_folded(out, v, f, up, info, warn=True)
+    assert info["folded"] == 6 and "6 of 800 faces" in caplog.text
+    caplog.clear()
+    # not counted: faces without a normal at any corner, and faces of zero area in the input
+    nrm = up.copy()
+    nrm[f[turned(out)][:2].ravel()] = 0.0  # the first two turned faces lose their corners' normals
+    _count_folded(out, v, f, nrm, info, warn=False)
+    counted = np.any(nrm[f] != 0, axis=(1, 2))
+    assert info["folded"] == np.count_nonzero(turned(out) & counted) == 4
+    flat = v.copy()
+    flat[f[turned(out)][0], 2] = 0.0
+    flat[f[turned(out)][0]] = flat[f[turned(out)][0][0]]  # the input's first turned face collapsed to a point
+    a = flat[f]
+    degenerate = ~np.any(np.cross(a[:, 1] - a[:, 0], a[:, 2] - a[:, 0]) != 0, axis=1)
+    _count_folded(out, flat, f, up, info, warn=False)
+    assert info["folded"] == np.count_nonzero(turned(out) & ~degenerate) < 6
+    # two folds in 800 faces are counted but under the warning's 0.5%
+    out = v.copy()
+    out[0, :2] = [0.1, 0.1]
+    with caplog.at_level("WARNING", logger="mlspipe"):
+        _count_folded(out, v, f, up, info, warn=True)
+    assert info["folded"] == 2 and not caplog.text
 
 
 def test_boundary_neighbours():
@@ -713,13 +757,27 @@ def test_cli_help_lists_defaults():
 def test_cli_smooth_exercise_bunny(tmp_path, shared_data):
     src = shared_data / "meshes" / "exercise" / "bunny.off"
     out = tmp_path / "bunny_smoothed.off"
-    run_cli("smooth", src, "-o", out, "--sigma-edges", "2", "--iterations", "3")
+    proc = run_cli("smooth", src, "-o", out, "--sigma-edges", "2", "--iterations", "3")
+    assert ", 0 faces folded" in proc.stderr and "folded against" not in proc.stderr
     m_in, m_out = read_mesh(src), read_mesh(out)
     np.testing.assert_array_equal(m_out.faces, m_in.faces)
     moved = np.linalg.norm(m_out.vertices - m_in.vertices, axis=1)
     e = mean_edge_length(m_in.vertices, m_in.faces)
     assert 0 < np.median(moved) < 0.5 * e  # smoothed, not blown up by the non-unit normals
     assert out.read_text().startswith("NOFF")
+
+
+def test_cli_smooth_warns_when_a_clean_scan_folds(tmp_path, shared_data):
+    # a clean 12.5k-vertex scan: the automatic (denoising) mode smooths away detail of
+    # about sigma and folds 3-4% of the faces there (docs/meshes.md); a smaller sigma does not
+    src = shared_data / "meshes" / "scans" / "hound.off"
+    info = tmp_path / "info.json"
+    proc = run_cli("smooth", src, "-o", tmp_path / "auto.off", "--info", info)
+    folded, faces = json.loads(info.read_text())["folded"], len(read_mesh(src).faces)
+    assert folded > 0.02 * faces
+    assert f"{folded} of {faces} faces" in proc.stderr and "try a smaller sigma" in proc.stderr
+    proc = run_cli("smooth", src, "-o", tmp_path / "small.off", "--sigma-edges", "2", "--iterations", "5")
+    assert "folded against" not in proc.stderr
 
 
 def test_bias_correction_measures_the_noise_and_centres_the_sphere():

@@ -252,11 +252,12 @@ def run_smooth(args) -> int:
             raise _option_or_file_error(args, exc) from None
     info = res.info
     log.info("%s, sigma %.6g (%s), %d iterations, normals %s, bias correction %s, %d tangential rounds; "
-             "%d vertices undefined (stayed put), %d new local lists, %d searched again", info["method"].upper(),
+             "%d vertices undefined (stayed put), %d new local lists, %d searched again, %d faces folded",
+             info["method"].upper(),
              info["sigma"],
              f"{info['sigma'] / info['mean_edge']:.3g} mean edge lengths" if info["mean_edge"] else "given",
              info["iterations"], info["normals"], "on" if info["bias_correction"] else "off", info["tangential"],
-             info["undefined"], info["relisted"], info["researched"])
+             info["undefined"], info["relisted"], info["researched"], info["folded"])
     write_mesh(args.output, res.vertices, m.faces, res.normals)
     if args.info:
         info = {**info, "input": str(args.mesh), "output": str(args.output)}
