@@ -233,7 +233,7 @@ def _cpu_times() -> list[int] | None:
 
 
 def _steal(before: list[int] | None, after: list[int] | None) -> str:
-    """The share of CPU time the hypervisor gave to other guests between two readings."""
+    """The share of CPU time stolen (this VM ready to run, the hypervisor running others) between two readings."""
     if not before or not after or len(before) < 8:
         return "steal n/a"
     total = sum(after[:8]) - sum(before[:8])  # guest times are already in user and nice

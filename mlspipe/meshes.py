@@ -490,7 +490,7 @@ def _folded(x: FloatArray, faces: np.ndarray, up: FloatArray) -> BoolArray:
     return np.einsum("ij,ij->i", normal, up) <= 0.0
 
 
-#: Share of folded faces above which :func:`smooth_arrays` warns (the noisy bunny: 0.03%).
+#: Share of folded faces above which :func:`smooth_arrays` warns (the noisy bunny: 0.05%).
 _FOLDED_WARN = 0.005
 
 
