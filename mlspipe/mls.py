@@ -154,6 +154,15 @@ class _CellProjected:
         query with no sample within the cut-off at some step stays where it is
         then and is reported in ``undefined``.
 
+        **Precision.** Each step's weighted sums are taken in single precision, over
+        the samples' offsets from the point the query's list was made at, in units of
+        sigma (so any coordinate origin and scale keeps 7 significant digits); the step
+        itself and the positions are double precision. The result agrees with a
+        double-precision evaluation to about 1e-7 sigma (median 1e-8 sigma and at
+        most 5e-7 sigma on the bunny benchmark), and the weights are the Gaussian to
+        1e-5 (relative), in 0.8 of the time. :meth:`__call__` (and :meth:`grid`)
+        evaluate f in double precision.
+
         Queries are grouped in cubic cells of side ``cell``, and the cells in blocks
         of 2^d; each block is searched once (Open3D fixed-radius search around the
         block's centre, radius ``cutoff * sigma + margin + cell * sqrt(d)``) and all

@@ -10,6 +10,7 @@ from mlspipe.meshes import add_noise, make_primitive, noisy_primitive, smooth_ar
 from mlspipe.mls import APSSSurface, IMLSSurface
 
 from conftest import run_cli
+from test_smooth import F32_ATOL  # the projection's single-precision sums: 1e-6 sigma
 
 
 def brute_force_apss_step(points, normals, x, *, sigma, cutoff, spherical=1.0):
@@ -56,8 +57,7 @@ def test_projection_equals_least_squares_fit(rng):
             for _ in range(iterations):
                 want = np.array([brute_force_apss_step(p, surf.normals, x, sigma=0.25, cutoff=3.0,
                                                        spherical=spherical) for x in want])
-            # exp is a polynomial accurate to 1e-12; the closed form and lstsq round differently
-            np.testing.assert_allclose(got.positions, want, rtol=0, atol=1e-10)
+            np.testing.assert_allclose(got.positions, want, rtol=0, atol=F32_ATOL * 0.25)
             assert got.defined.all() and (got.iterations == iterations).all()
 
 
@@ -70,7 +70,7 @@ def test_spheres_and_planes_are_reproduced_exactly(rng, dim):
     centre, radius = np.arange(1.0, dim + 1), 0.7
     q = p[:50] * rng.uniform(0.85, 1.15, (50, 1))
     got = APSSSurface(centre + radius * p, p, sigma=0.3).project(centre + radius * q, iterations=1).positions
-    np.testing.assert_allclose(np.linalg.norm(got - centre, axis=1), radius, rtol=0, atol=1e-12)
+    np.testing.assert_allclose(np.linalg.norm(got - centre, axis=1), radius, rtol=0, atol=F32_ATOL * 0.3)
     imls = IMLSSurface(centre + radius * p, p, sigma=0.3).project(centre + radius * q, iterations=8).positions
     assert np.abs(np.linalg.norm(imls - centre, axis=1) - radius).max() > 1e-3
     # a nearly flat sphere (R = 1e7, a patch of it): no cancellation in the closest point
@@ -83,15 +83,16 @@ def test_spheres_and_planes_are_reproduced_exactly(rng, dim):
                                                                    iterations=1).positions
         r2 = (got[:, :2] ** 2).sum(1)
         height = got[:, 2] + r2 / (big + np.sqrt(big**2 - r2))
-        assert np.abs(height).max() < 1e-12
+        assert np.abs(height).max() < F32_ATOL * 0.3
     # a plane (and the plane fit, spherical = 0) keeps points on it and projects the others onto it
     plane = np.c_[rng.uniform(-1, 1, (800, dim - 1)), np.zeros(800)]
     up = np.tile(np.eye(dim)[-1], (800, 1))
     for spherical in (1.0, 0.0):
         surf = APSSSurface(plane, up, sigma=0.2, spherical=spherical)
-        np.testing.assert_allclose(surf.project(plane[:100], iterations=3).positions, plane[:100], atol=1e-14)
+        np.testing.assert_allclose(surf.project(plane[:100], iterations=3).positions, plane[:100],
+                                   atol=F32_ATOL * 0.2)
         off = plane[:100] + 0.05 * np.eye(dim)[-1]
-        np.testing.assert_allclose(surf.project(off, iterations=1).positions, plane[:100], atol=1e-14)
+        np.testing.assert_allclose(surf.project(off, iterations=1).positions, plane[:100], atol=F32_ATOL * 0.2)
 
 
 def test_queries_out_of_reach_stay_put(rng):
@@ -121,7 +122,7 @@ def test_a_single_sample_in_reach_gives_its_tangent_plane(rng, dim):
     q = p + rng.uniform(-1.0, 1.0, p.shape)
     got = APSSSurface(p, n, sigma=1.0).project(q, iterations=2)
     want = q - np.einsum("ij,ij->i", q - p, n)[:, None] * n
-    np.testing.assert_allclose(got.positions, want, rtol=0, atol=1e-13)
+    np.testing.assert_allclose(got.positions, want, rtol=0, atol=F32_ATOL * 1.0)
     assert got.defined.all()
 
 

@@ -16,6 +16,13 @@ from conftest import run_cli
 from test_imls import brute_force_imls
 
 
+#: The projection's weighted sums are single precision, over offsets in units of sigma
+#: (mlspipe/kernels/imls.py, _weighted_sums): its positions agree with the double-precision
+#: brute-force loop to about 1e-7 sigma (at most 4e-7 sigma in these tests, 5e-7 on the
+#: bunny benchmark); the tests allow 1e-6 sigma.
+F32_ATOL = 1e-6
+
+
 def brute_force_projection(points, normals, x, *, sigma, cutoff, iterations):
     """The exercise's projection x <- x - f grad f, one query at a time, with f and grad f
     from the brute-force loop of test_imls (mls-math.md §1); stops where f is undefined."""
@@ -46,8 +53,7 @@ def test_projection_equals_brute_force_loop(rng):
             got = surf.project(q, iterations=iterations, margin=margin, cell=cell)
             want = np.array([brute_force_projection(p, nu, x, sigma=0.2, cutoff=3.0, iterations=iterations)
                              for x in q])
-            # the kernel's exp is a polynomial accurate to 1e-12 (relative); sums are reordered
-            np.testing.assert_allclose(got.positions, want, rtol=0, atol=1e-11)
+            np.testing.assert_allclose(got.positions, want, rtol=0, atol=F32_ATOL * 0.2)
             assert got.defined.all()
             assert (got.iterations == iterations).all()
     # both ways of following a query that left its margin were taken above: a new local list
@@ -57,8 +63,9 @@ def test_projection_equals_brute_force_loop(rng):
 
 
 def test_kernel_exp_is_accurate_over_its_range():
-    """The projection's branch-free exp (a degree-9 polynomial and six squarings) against
-    numpy's: relative error below 1e-12 for every exponent up to 36 (cutoff 6)."""
+    """The projection's branch-free single-precision exp (a degree-9 polynomial and six
+    squarings) against numpy's: relative error below 1e-5 for every exponent up to 36
+    (cutoff 6), 6e-6 up to 9 (cutoff 3)."""
     import numba
 
     from mlspipe.kernels.imls import EXPNEG_MAX_CUTOFF, _expneg
@@ -70,9 +77,12 @@ def test_kernel_exp_is_accurate_over_its_range():
             out[i] = _expneg(y[i])
         return out
 
-    y = np.r_[np.linspace(0.0, EXPNEG_MAX_CUTOFF**2, 1_000_001), 1e-300, 0.5 ** 60]
-    rel = np.abs(evaluate(y) / np.exp(-y) - 1.0)
-    assert rel.max() < 1e-12  # measured 1.5e-13
+    y = np.r_[np.linspace(0.0, EXPNEG_MAX_CUTOFF**2, 1_000_001), 1e-30, 0.5 ** 60].astype(np.float32)
+    got = evaluate(y)
+    assert got.dtype == np.float32
+    rel = np.abs(got / np.exp(-y.astype(np.float64)) - 1.0)
+    assert rel.max() < 1e-5  # measured 9.5e-6
+    assert rel[y <= 9.0].max() < 6e-6  # measured 5.2e-6
 
 
 @pytest.mark.parametrize("cutoff", [1.5, 5.0, 6.0])
@@ -85,7 +95,7 @@ def test_projection_equals_brute_force_at_other_cutoffs(rng, cutoff):
     surf = IMLSSurface(p, n, sigma=0.1, cutoff=cutoff)
     got = surf.project(q, iterations=2)
     want = np.array([brute_force_projection(p, surf.normals, x, sigma=0.1, cutoff=cutoff, iterations=2) for x in q])
-    np.testing.assert_allclose(got.positions, want, rtol=0, atol=1e-11)
+    np.testing.assert_allclose(got.positions, want, rtol=0, atol=F32_ATOL * 0.1)
     with pytest.raises(ValueError, match="cutoff"):
         IMLSSurface(p, n, sigma=0.1, cutoff=6.5).project(q)
 
@@ -109,12 +119,13 @@ def test_cell_kernel_shared_lists_and_shells_change_nothing(rng):
                                                       groups=np.zeros(5, np.int64), **kw)
     ok = full_status == 0
     assert ok.mean() > 0.8
-    np.testing.assert_allclose(full[ok], want[ok], rtol=0, atol=1e-11)
+    np.testing.assert_allclose(full[ok], want[ok], rtol=0, atol=F32_ATOL * 0.3)
     for centres in (q[order[cell_ptr[:-1]]], rng.uniform(-2, 2, (5, 3)), np.zeros((5, 3))):
         for shells in (1, 3, 16):
             got, done, status = imls_project_cells(q, p, n, order, cell_ptr, np.array([0, 500]), everything,
                                                    groups=np.zeros(5, np.int64), centres=centres, shells=shells, **kw)
-            np.testing.assert_allclose(got, full, rtol=0, atol=1e-13)
+            # the same samples, in another order (by shell): single-precision sums differ by rounding
+            np.testing.assert_allclose(got, full, rtol=0, atol=F32_ATOL * 0.3)
             assert (done == full_done).all() and (status == full_status).all()
     with pytest.raises(ValueError, match="groups"):
         imls_project_cells(q, p, n, order, cell_ptr, np.array([0, 500]), everything, groups=np.ones(5, np.int64),
@@ -145,7 +156,7 @@ def test_cell_kernel_makes_new_lists_only_where_its_lists_cover_them(rng):
         got, done, status = imls_project_cells(q, p, n, order, cell_ptr, np.array([0, cand.size]), cand,
                                                relisted=relisted, **kw, **lists)
         ok = status == 0
-        np.testing.assert_allclose(got[ok], want[ok], rtol=0, atol=1e-11)
+        np.testing.assert_allclose(got[ok], want[ok], rtol=0, atol=F32_ATOL * 0.3)
         if lists:
             assert ok.all() and (relisted > 0).sum() > 10  # most queries move farther than the margin
         else:
@@ -198,8 +209,8 @@ def test_projection_agrees_with_field_evaluation(rng):
     surf = IMLSSurface(p, p, sigma=0.25)
     q = 1.07 * unit_sphere_points(rng, 50)
     res = surf(q)
-    step = q - res.value[:, None] * res.gradient
-    np.testing.assert_allclose(surf.project(q, iterations=1).positions, step, atol=1e-12)
+    step = q - res.value[:, None] * res.gradient  # the field's evaluation is double precision
+    np.testing.assert_allclose(surf.project(q, iterations=1).positions, step, atol=F32_ATOL * 0.25)
 
 
 def test_noisy_sphere_projects_onto_its_radius(rng):
@@ -223,10 +234,12 @@ def test_plane_is_a_fixed_point(rng):
     n = np.tile([0.0, 0.0, 1.0], (len(p), 1))
     surf = IMLSSurface(p, n, sigma=0.08)
     out = surf.project(p, iterations=5)
-    np.testing.assert_allclose(out.positions, p, atol=1e-14)
-    # points off the plane go straight onto it in one step
+    np.testing.assert_allclose(out.positions, p, atol=F32_ATOL * 0.08)
+    np.testing.assert_array_equal(out.positions[:, 2], 0.0)  # f is exactly 0 on the plane
+    # points off the plane go straight onto it in one step (along the normal up to the
+    # single-precision rounding of the gradient's tangential part)
     q = p[:100] + np.c_[np.zeros((100, 2)), rng.uniform(-0.05, 0.05, 100)]
-    np.testing.assert_allclose(surf.project(q, iterations=1).positions, p[:100], atol=1e-14)
+    np.testing.assert_allclose(surf.project(q, iterations=1).positions, p[:100], atol=F32_ATOL * 0.08)
 
 
 def test_isolated_vertices_stay_put(rng):
@@ -291,8 +304,9 @@ def test_a_triangle_soup_is_smoothed_like_its_welded_mesh():
     for kw in ({}, dict(sigma=0.2, iterations=3)):
         mesh = smooth_arrays(v, f, **kw)
         soup = smooth_arrays(soup_v, soup_f, **kw)
-        np.testing.assert_allclose(soup.vertices, mesh.vertices[f.ravel()], atol=1e-12)
-        np.testing.assert_allclose(soup.normals, mesh.normals[f.ravel()], atol=1e-12)
+        # the same samples in another order: the projection's single-precision sums round differently
+        np.testing.assert_allclose(soup.vertices, mesh.vertices[f.ravel()], atol=1e-7)
+        np.testing.assert_allclose(soup.normals, mesh.normals[f.ravel()], atol=1e-5)
         assert soup.info["welded"] == len(soup_v) - len(v) and "welded" not in mesh.info
     # with the file's normals each copy keeps its own (split normals at a crease stay split)
     n = np.tile([0.0, 0.0, 1.0], (len(soup_v), 1))
@@ -305,7 +319,7 @@ def test_a_triangle_soup_is_smoothed_like_its_welded_mesh():
     np.testing.assert_array_equal(res.normals[-1], 0.0)
     soup_extra = smooth_arrays(np.vstack([soup_v, v[:1]]), soup_f)
     np.testing.assert_array_equal(soup_extra.vertices[-1], v[0])
-    np.testing.assert_allclose(soup_extra.vertices[:-1], smooth_arrays(v, f).vertices[f.ravel()], atol=1e-12)
+    np.testing.assert_allclose(soup_extra.vertices[:-1], smooth_arrays(v, f).vertices[f.ravel()], atol=1e-7)
 
 
 def test_zero_iterations_leave_the_mesh_unchanged_in_every_mode():

@@ -236,29 +236,34 @@ def imls_grid(x: FloatArray, y: FloatArray, points: FloatArray, normals: FloatAr
 
 # --- projection onto the zero set: v <- v - f(v) grad f(v) ------------------------------
 
-#: Largest r/sigma for which :func:`_expneg` is accurate to 1e-12 (relative): the
+#: Largest r/sigma for which :func:`_expneg` is accurate to 1e-5 (relative): the
 #: projection's kernels accept cutoffs up to this.
 EXPNEG_MAX_CUTOFF = 6.0
 
 # exp(-z) on [0, 36/64]: the degree-9 polynomial interpolating it at the Chebyshev nodes
-# (computed in 40-digit arithmetic; error below 3e-15, against 9e-10 for the Taylor polynomial of
-# the same degree)
-_E0, _E1, _E2, _E3, _E4 = (0.9999999999999987, -0.9999999999995401, 0.499999999972985, -0.16666666605038913,
-                           0.0416666595170147)
-_E5, _E6, _E7, _E8, _E9 = (-0.008333285597061885, 0.0013886942682746904, -0.00019791906282923117,
-                           2.403721270939044e-05, -2.0838782607272764e-06)
+# (computed in 40-digit arithmetic; error below 3e-15), rounded to single precision
+_E = tuple(np.float32(c) for c in (
+    0.9999999999999987, -0.9999999999995401, 0.499999999972985, -0.16666666605038913, 0.0416666595170147,
+    -0.008333285597061885, 0.0013886942682746904, -0.00019791906282923117, 2.403721270939044e-05,
+    -2.0838782607272764e-06))
+_E0, _E1, _E2, _E3, _E4, _E5, _E6, _E7, _E8, _E9 = _E
+_F0 = np.float32(0.0)
+_F36 = np.float32(36.0)
+_F64TH = np.float32(0.015625)
 
 
 @numba.njit(inline="always", fastmath=True, cache=True)
 def _expneg(y):
-    """exp(-y) for 0 <= y <= 36, relative error below 1e-12, branch-free and vectorisable.
+    """exp(-y) in single precision for float32 0 <= y <= 36, relative error below 1e-5,
+    branch-free and vectorisable (8 lanes with AVX2).
 
     exp(-y) = exp(-y/64)^64: a degree-9 polynomial at z = y/64 <= 0.5625 (the Chebyshev
-    interpolant, error below 3e-15), then six squarings (which multiply the relative error by
-    64: 1.6e-13 at most, measured over [0, 36]). numba has no vectorised exp here (no
-    SVML), and this is several times faster than ``math.exp`` in the projection loop.
+    interpolant, error below 3e-15), then six squarings, which multiply the relative
+    rounding error by 64: 9.5e-6 at most, 1.4e-6 median, measured over [0, 36]; 5.2e-6 at
+    most for cutoffs up to 3 sigma (y <= 9). numba has no vectorised exp here (no SVML),
+    and this is several times faster than ``math.exp`` in the projection loop.
     """
-    z = min(y, 36.0) * 0.015625
+    z = min(y, _F36) * _F64TH
     p = _E0 + z * (_E1 + z * (_E2 + z * (_E3 + z * (_E4 + z * (_E5 + z * (_E6 + z * (_E7 + z * (_E8 + z * _E9))))))))
     p = p * p
     p = p * p
@@ -291,8 +296,10 @@ def _sphere_step(s0, sg, snx, sny, snz, stx, sty, stz, srr, spherical, inv_s2):
     pp = srr * inv  # weighted mean of |p - x|^2
     den = pp - (bx * bx + by * by + bz * bz)
     num = -sg * inv - (bx * nx + by * ny + bz * nz)
-    # den is the weighted variance of the positions: 0 only for a single point (a plane then)
-    u4 = 0.5 * spherical * num / den if den > 1e-12 * pp else 0.0
+    # den is the weighted variance of the positions: 0 for a single point (a plane then). The
+    # sums are single precision (relative rounding ~1e-7 of pp): below 1e-5 pp it is rounding,
+    # samples bunched within 0.3% of their distance from x, and no sphere is determined
+    u4 = 0.5 * spherical * num / den if den > 1e-5 * pp else 0.0
     ux = nx - 2.0 * u4 * bx
     uy = ny - 2.0 * u4 * by
     uz = nz - 2.0 * u4 * bz
@@ -331,14 +338,40 @@ def _shell_of(d2, inv_shell, nshell):
     return min(int(d2 * inv_shell), nshell - 1)
 
 
+#: Local lists are padded to a multiple of this (the float32 lanes of an AVX2 vector)
+_LANES = 8
+
+
+@numba.njit(inline="always", cache=True)
+def _pad_list(m, lpx, lpy, lpz, lnx, lny, lnz, inv_s, pad):
+    """Pad a local list of m entries to a multiple of ``_LANES`` with samples at offset
+    (pad, 0, 0) and normal 0, beyond the cut-off (weight 0, every term 0); returns the
+    padded length. The sums' loop then has no scalar remainder: with float32 lists that
+    remainder (3.5 entries per query on average) cost about as much as 4 of the ~18 vector
+    iterations."""
+    mp = -(-m // _LANES) * _LANES
+    for t in range(m, mp):
+        lpx[t] = pad
+        lpy[t] = _F0
+        lpz[t] = _F0
+        lnx[t] = _F0
+        lny[t] = _F0
+        lnz[t] = _F0
+    return mp
+
+
 @numba.njit(inline="always", fastmath=True, cache=True)
-def _compact(x, y, z, nscan, cpx, cpy, cpz, cnx, cny, cnz, reach2, lpx, lpy, lpz, lnx, lny, lnz, kept):
+def _compact(x, y, z, nscan, cpx, cpy, cpz, cnx, cny, cnz, reach2, lpx, lpy, lpz, lnx, lny, lnz, kept, inv_s, pad):
     """Copy the first ``nscan`` candidates that lie within sqrt(reach2) of (x, y, z) to the
-    front of the ``l*`` arrays, in their order; returns how many. Four loops, none with a
-    branch (a branch here mispredicts half the time): the distance test of every candidate,
-    a vectorisable loop, into ``kept``; the kept candidates' places, compacted in ``kept`` itself
-    (place m <= j is written after flag j is read); then their positions, then their normals
-    (a copy of six arrays in one loop took 1.3-1.4x as long as these two, stand-alone).
+    front of the ``l*`` arrays (float32: positions as offsets (p - (x, y, z)) / sigma, with
+    ``inv_s`` = 1 / sigma, and normals),
+    in their order, then padded (:func:`_pad_list`); returns the padded length. Four loops,
+    none with a branch (a branch here
+    mispredicts half the time): the distance test of every candidate (in double
+    precision), a vectorisable loop, into ``kept``; the kept candidates' places, compacted
+    in ``kept`` itself (place m <= j is written after flag j is read); then their
+    positions, then their normals (a copy of six arrays in one loop took 1.3-1.4x as long
+    as these two, stand-alone).
     """
     for j in range(nscan):
         tx = x - cpx[j]
@@ -352,44 +385,45 @@ def _compact(x, y, z, nscan, cpx, cpy, cpz, cnx, cny, cnz, reach2, lpx, lpy, lpz
         m += inside
     for t in range(m):
         j = kept[t]
-        lpx[t] = cpx[j]
-        lpy[t] = cpy[j]
-        lpz[t] = cpz[j]
+        lpx[t] = np.float32((cpx[j] - x) * inv_s)
+        lpy[t] = np.float32((cpy[j] - y) * inv_s)
+        lpz[t] = np.float32((cpz[j] - z) * inv_s)
     for t in range(m):
         j = kept[t]
-        lnx[t] = cnx[j]
-        lny[t] = cny[j]
-        lnz[t] = cnz[j]
-    return m
+        lnx[t] = np.float32(cnx[j])
+        lny[t] = np.float32(cny[j])
+        lnz[t] = np.float32(cnz[j])
+    return _pad_list(m, lpx, lpy, lpz, lnx, lny, lnz, inv_s, pad)
 
 
 @numba.njit(inline="always", fastmath=True, cache=True)
-def _compact_indexed(x, y, z, idx, points, normals, reach2, lpx, lpy, lpz, lnx, lny, lnz):
+def _compact_indexed(x, y, z, idx, points, normals, reach2, lpx, lpy, lpz, lnx, lny, lnz, inv_s, pad):
     """:func:`_compact` over the samples ``idx`` of ``points`` and ``normals``."""
     m = 0
     for i in idx:
         tx = x - points[i, 0]
         ty = y - points[i, 1]
         tz = z - points[i, 2]
-        lpx[m] = points[i, 0]
-        lpy[m] = points[i, 1]
-        lpz[m] = points[i, 2]
-        lnx[m] = normals[i, 0]
-        lny[m] = normals[i, 1]
-        lnz[m] = normals[i, 2]
+        lpx[m] = np.float32((points[i, 0] - x) * inv_s)
+        lpy[m] = np.float32((points[i, 1] - y) * inv_s)
+        lpz[m] = np.float32((points[i, 2] - z) * inv_s)
+        lnx[m] = np.float32(normals[i, 0])
+        lny[m] = np.float32(normals[i, 1])
+        lnz[m] = np.float32(normals[i, 2])
         m += np.int64(tx * tx + ty * ty + tz * tz < reach2)
-    return m
+    return _pad_list(m, lpx, lpy, lpz, lnx, lny, lnz, inv_s, pad)
 
 
 @numba.njit(inline="always", fastmath=True, cache=True)
 def _weighted_pair(x, y, z, px, py, pz, nx, ny, nz, inv_s2, r2max):
-    """One sample's terms: t = x - p, |t|^2, its truncated Gaussian weight w and w n.t."""
+    """One sample's terms: t = x - p, |t|^2, its truncated Gaussian weight w and w n.t (all float32:
+    x and p as offsets from the same origin)."""
     tx = x - px
     ty = y - py
     tz = z - pz
     r2 = tx * tx + ty * ty + tz * tz
     w = _expneg(r2 * inv_s2)
-    w = w if r2 < r2max else 0.0
+    w = w if r2 < r2max else _F0
     return tx, ty, tz, r2, w, w * (nx * tx + ny * ty + nz * tz)
 
 
@@ -398,19 +432,26 @@ def _weighted_sums(x, y, z, m, lpx, lpy, lpz, lnx, lny, lnz, inv_s2, r2max, sphe
     """The step's Gaussian-weighted sums over the local list, with t = x - p_j and
     g = n_j . t: sum w, w g, w n, w t, and for IMLS w g t, for APSS w |t|^2 (the other
     three are returned as 0). One branch-free, vectorised loop for each kind of step:
-    written once with the loop-invariant branch inside, it measured 1.02-1.05x slower."""
-    s0 = 0.0
-    sg = 0.0
-    snx = 0.0
-    sny = 0.0
-    snz = 0.0
-    stx = 0.0
-    sty = 0.0
-    stz = 0.0
-    sgx = 0.0
-    sgy = 0.0
-    sgz = 0.0
-    srr = 0.0
+    written once with the loop-invariant branch inside, it measured 1.02-1.05x slower.
+
+    In single precision, 8 pairs per AVX2 vector instead of 4: x (float32) and the list's
+    positions are offsets from the point the list was made at (at most the support plus
+    the margin away, so t keeps 7 significant digits whatever the coordinates' origin),
+    and the sums are returned as float64 for the step. The projection then ends within
+    about 1e-8 sigma of the double-precision one (median on the bunny; 2.4e-6 sigma at
+    most), in 0.8x the time (docs/meshes.md)."""
+    s0 = _F0
+    sg = _F0
+    snx = _F0
+    sny = _F0
+    snz = _F0
+    stx = _F0
+    sty = _F0
+    stz = _F0
+    sgx = _F0
+    sgy = _F0
+    sgz = _F0
+    srr = _F0
     if sphere:
         for j in range(m):
             tx, ty, tz, r2, w, wg = _weighted_pair(x, y, z, lpx[j], lpy[j], lpz[j], lnx[j], lny[j], lnz[j],
@@ -439,13 +480,21 @@ def _weighted_sums(x, y, z, m, lpx, lpy, lpz, lnx, lny, lnz, inv_s2, r2max, sphe
             sgx += wg * tx
             sgy += wg * ty
             sgz += wg * tz
-    return s0, sg, snx, sny, snz, stx, sty, stz, sgx, sgy, sgz, srr
+    return (float(s0), float(sg), float(snx), float(sny), float(snz), float(stx), float(sty), float(stz),
+            float(sgx), float(sgy), float(sgz), float(srr))
 
 
 @numba.njit(inline="always", cache=True)
 def _empty6(n):
     """Six float64 arrays of length n: positions and normals, one array per coordinate."""
     return np.empty(n), np.empty(n), np.empty(n), np.empty(n), np.empty(n), np.empty(n)
+
+
+@numba.njit(inline="always", cache=True)
+def _empty6_f32(n):
+    """Six float32 arrays of length n: a local list's position offsets and normals."""
+    f = np.float32
+    return np.empty(n, f), np.empty(n, f), np.empty(n, f), np.empty(n, f), np.empty(n, f), np.empty(n, f)
 
 
 @numba.njit(parallel=True, cache=True, fastmath=True)
@@ -481,6 +530,13 @@ def _imls_project_cells_kernel(queries, points, normals, order, cell_ptr, groups
     reach = math.sqrt(r2max) + margin
     reach2 = reach * reach
     margin2 = margin * margin
+    # the local lists hold offsets in units of sigma (float32: no overflow or underflow at any
+    # scale), so the sums' kernel is exp(-r^2) cut at r^2 < cutoff^2
+    sigma = 1.0 / math.sqrt(inv_s2)
+    inv_s = 1.0 / sigma
+    one32 = np.float32(1.0)
+    cut2 = np.float32(r2max * inv_s2)
+    pad = np.float32(4.0 * reach * inv_s)  # a list's padding: |x - p| >= 4 reach - margin, beyond the cut-off
     c2 = 2.0 * inv_s2
     slack = 1.0 + 1e-9
     for c in numba.prange(ncell):
@@ -533,7 +589,7 @@ def _imls_project_cells_kernel(queries, points, normals, order, cell_ptr, groups
             cny[k] = normals[i, 1]
             cnz[k] = normals[i, 2]
         nl = ncand if list_radius > 0.0 else nc  # a new local list may take any of the candidates
-        lpx, lpy, lpz, lnx, lny, lnz = _empty6(nl)
+        lpx, lpy, lpz, lnx, lny, lnz = _empty6_f32(nl + _LANES)  # offsets from where the list was made
         kept = np.empty(nc, np.int64)  # _compact's scratch: the kept candidates' places
         bx = list_centres[g, 0]
         by = list_centres[g, 1]
@@ -551,7 +607,7 @@ def _imls_project_cells_kernel(queries, points, normals, order, cell_ptr, groups
             if nshell > 0:
                 nscan = shell_end[_shell_of(_scan_limit2(x0, y0, z0, ox, oy, oz, reach, slack), inv_shell, nshell) + 1]
             m = _compact(x0, y0, z0, nscan, cpx, cpy, cpz, cnx, cny, cnz, reach2, lpx, lpy, lpz, lnx, lny, lnz,
-                         kept)
+                         kept, inv_s, pad)
             x = x0
             y = y0
             z = z0
@@ -567,14 +623,14 @@ def _imls_project_cells_kernel(queries, points, normals, order, cell_ptr, groups
                     if shells_cover and lim2 <= big2:
                         nscan = shell_end[_shell_of(lim2, inv_shell, nshell) + 1]
                         m = _compact(x, y, z, nscan, cpx, cpy, cpz, cnx, cny, cnz, reach2, lpx, lpy, lpz, lnx, lny,
-                                     lnz, kept)
+                                     lnz, kept, inv_s, pad)
                     elif math.sqrt((x - bx) ** 2 + (y - by) ** 2 + (z - bz) ** 2) + reach <= list_radius:
                         if nshell == 0:  # the cell's arrays hold the whole list
                             m = _compact(x, y, z, nc, cpx, cpy, cpz, cnx, cny, cnz, reach2, lpx, lpy, lpz, lnx, lny,
-                                         lnz, kept)
+                                         lnz, kept, inv_s, pad)
                         else:
                             m = _compact_indexed(x, y, z, cand_idx[c0:c0 + ncand], points, normals, reach2, lpx,
-                                                 lpy, lpz, lnx, lny, lnz)
+                                                 lpy, lpz, lnx, lny, lnz, inv_s, pad)
                     else:
                         st_q = 2
                         break
@@ -583,7 +639,17 @@ def _imls_project_cells_kernel(queries, points, normals, order, cell_ptr, groups
                     z0 = z
                     nrel += 1
                 s0, sg, snx, sny, snz, stx, sty, stz, sgx, sgy, sgz, srr = _weighted_sums(
-                    x, y, z, m, lpx, lpy, lpz, lnx, lny, lnz, inv_s2, r2max, sphere)
+                    np.float32((x - x0) * inv_s), np.float32((y - y0) * inv_s), np.float32((z - z0) * inv_s), m,
+                    lpx, lpy, lpz, lnx, lny, lnz, one32, cut2, sphere)
+                # back to the coordinates' units: t and g = n.t scale with sigma
+                sg *= sigma
+                stx *= sigma
+                sty *= sigma
+                stz *= sigma
+                sgx *= sigma * sigma
+                sgy *= sigma * sigma
+                sgz *= sigma * sigma
+                srr *= sigma * sigma
                 if not s0 > 0.0:
                     st_q = 1
                     break
@@ -628,7 +694,8 @@ def imls_project_cells(queries: FloatArray, points: FloatArray, normals: FloatAr
     r"""Project queries onto the IMLS zero set (or the APSS surface), several steps per query in one call.
 
     Each step is :math:`x \leftarrow x - f(x)\,\nabla f(x)` with f, grad f of
-    :func:`imls_csr` (same cut-off test, computed in one fused pass per step:
+    :func:`imls_csr` (the same cut-off test, on single-precision distances, computed in
+    one fused pass per step:
     :math:`\sum\phi`, :math:`\sum\phi g`, :math:`\sum\phi n`,
     :math:`\sum\phi t` and :math:`\sum\phi t g` with :math:`t = x - p_i`).
 
@@ -651,6 +718,9 @@ def imls_project_cells(queries: FloatArray, points: FloatArray, normals: FloatAr
     With ``sphere`` each step instead moves x onto the algebraic sphere fitted at x
     to the samples within the cut-off, with the same Gaussian weights (APSS,
     :func:`_sphere_step`); the sums are the same, plus :math:`\sum\phi |t|^2`.
+
+    The sums are single precision (:func:`_weighted_sums`): positions within about 1e-7
+    sigma of a double-precision evaluation.
 
     Parameters
     ----------
