@@ -206,6 +206,8 @@ class _CellProjected:
         iterations = int(iterations)
         if iterations < 0:
             raise ValueError(f"iterations must be >= 0, got {iterations}")
+        if not 1e-150 < self.sigma < 1e150:  # the kernel's 1 / sigma^2 and (cutoff sigma)^2 must be finite
+            raise ValueError(f"sigma must be in (1e-150, 1e150) for the projection, got {self.sigma}")
         margin = 0.125 * self.sigma if margin is None else positive(margin, "margin")
         cell = 2.5 * self.sigma if cell is None else positive(cell, "cell")
         out = q.copy()

@@ -62,6 +62,24 @@ def test_projection_equals_brute_force_loop(rng):
     assert res.researched > 0 and res.relisted > 0
 
 
+def test_projection_is_invariant_to_scale_and_origin(rng):
+    """The single-precision sums use offsets in units of sigma from the query: scaled data
+    (down to 1e-30, up to 1e30) and data far from the origin project to the scaled and
+    moved result, to the same 1e-6 sigma."""
+    from mlspipe.mls import APSSSurface
+
+    p = unit_sphere_points(rng, 400)
+    n = p + 0.2 * rng.standard_normal(p.shape)
+    q = 1.05 * p[:50]
+    for cls in (IMLSSurface, APSSSurface):
+        ref = cls(p, n, sigma=0.2).project(q, iterations=3).positions
+        for scale, origin in ((1e-30, 0.0), (1e30, 0.0), (1.0, 1e6), (1e-3, -1e5)):
+            got = cls(scale * p + origin, n, sigma=0.2 * scale).project(scale * q + origin, iterations=3).positions
+            np.testing.assert_allclose((got - origin) / scale, ref, rtol=0, atol=F32_ATOL * 0.2)
+    with pytest.raises(ValueError, match="sigma must be in"):
+        IMLSSurface(p, n, sigma=1e-160).project(q)
+
+
 def test_kernel_exp_is_accurate_over_its_range():
     """The projection's branch-free single-precision exp (a degree-9 polynomial and six
     squarings) against numpy's: relative error below 1e-5 for every exponent up to 36

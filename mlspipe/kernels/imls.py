@@ -774,6 +774,8 @@ def imls_project_cells(queries: FloatArray, points: FloatArray, normals: FloatAr
     """
     if not 0.0 < cutoff <= EXPNEG_MAX_CUTOFF:
         raise ValueError(f"cutoff must be in (0, {EXPNEG_MAX_CUTOFF:g}] for the projection (its exp), got {cutoff}")
+    if not 1e-150 < sigma < 1e150:  # 1 / sigma^2 and (cutoff sigma)^2 must be finite and nonzero
+        raise ValueError(f"sigma must be in (1e-150, 1e150) for the projection, got {sigma}")
     q = np.ascontiguousarray(queries, np.float64)
     m, d = q.shape
     if d == 2:  # the 3D kernel with z = 0 everywhere is exactly the 2D computation
