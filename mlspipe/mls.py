@@ -154,14 +154,18 @@ class _CellProjected:
         query with no sample within the cut-off at some step stays where it is
         then and is reported in ``undefined``.
 
-        **Precision.** Each step's weighted sums are taken in single precision, over
-        the samples' offsets from the point the query's list was made at, in units of
-        sigma (so any coordinate origin and scale keeps 7 significant digits); the step
-        itself and the positions are double precision. The result agrees with a
-        double-precision evaluation to about 1e-7 sigma (median 1e-8 sigma and at
-        most 5e-7 sigma on the bunny benchmark), and the weights are the Gaussian to
-        1e-5 (relative), in 0.8 of the time. :meth:`__call__` (and :meth:`grid`)
-        evaluate f in double precision.
+        **Precision.** Each query's local list holds its samples' offsets from the point
+        the list was made at, in units of sigma, as float32 (so any coordinate origin and
+        scale keeps 7 significant digits). The IMLS step's weighted sums over it run in
+        single precision, the APSS step's in double; the steps and the positions are
+        double precision. Near the surface the result agrees with a double-precision
+        evaluation to about 1e-7 sigma (IMLS on the bunny benchmark: median 1e-8 sigma, at
+        most 5e-7; APSS: at most 1e-8). One IMLS step from far off the surface is less
+        accurate, as the gradient's sums cancel: up to 1e-5 sigma from 2.5 sigma away
+        (5e-5 from 5 sigma at cutoff 6). A sample within about 1e-7 (relative) of the
+        cut-off may count or not: its weight is exp(-cutoff^2) there. :meth:`__call__`
+        (and :meth:`grid`) evaluate f in double precision. ``docs/meshes.md`` has the
+        measurements.
 
         Queries are grouped in cubic cells of side ``cell``, and the cells in blocks
         of 2^d; each block is searched once (Open3D fixed-radius search around the
@@ -209,6 +213,8 @@ class _CellProjected:
         if not 1e-150 < self.sigma < 1e150:  # the kernel's 1 / sigma^2 and (cutoff sigma)^2 must be finite
             raise ValueError(f"sigma must be in (1e-150, 1e150) for the projection, got {self.sigma}")
         margin = 0.125 * self.sigma if margin is None else positive(margin, "margin")
+        if margin > 1000.0 * self.sigma:  # the kernel's lists hold float32 offsets in units of sigma
+            raise ValueError(f"margin must be at most 1000 sigma ({1000.0 * self.sigma:g}), got {margin}")
         cell = 2.5 * self.sigma if cell is None else positive(cell, "cell")
         out = q.copy()
         m = q.shape[0]

@@ -16,10 +16,11 @@ from conftest import run_cli
 from test_imls import brute_force_imls
 
 
-#: The projection's weighted sums are single precision, over offsets in units of sigma
-#: (mlspipe/kernels/imls.py, _weighted_sums): its positions agree with the double-precision
-#: brute-force loop to about 1e-7 sigma (at most 4e-7 sigma in these tests, 5e-7 on the
-#: bunny benchmark); the tests allow 1e-6 sigma.
+#: The projection's local lists are float32 offsets in units of sigma and its IMLS sums are
+#: single precision (mlspipe/kernels/imls.py, _imls_sums; the APSS sums are double): near
+#: the surface its positions agree with the double-precision brute-force loop to about 1e-7
+#: sigma (at most 4e-7 sigma in these tests, 5e-7 on the bunny benchmark); the tests allow
+#: 1e-6 sigma. Far from the surface see test_one_step_from_far_off_the_surface_....
 F32_ATOL = 1e-6
 
 
@@ -80,27 +81,50 @@ def test_projection_is_invariant_to_scale_and_origin(rng):
         IMLSSurface(p, n, sigma=1e-160).project(q)
 
 
+def test_one_step_from_far_off_the_surface_is_within_its_stated_error(rng):
+    """The IMLS sums are single precision; far from the surface the gradient's
+    sum w g t - f sum w t cancels (all g close to f), so one step from 2.5 sigma off (and
+    5 sigma at cutoff 6) is less accurate than near the surface: docs/meshes.md states
+    1e-5 sigma and 1e-4 sigma, measured 6e-6 and 5e-5 in review."""
+    p = unit_sphere_points(rng, 600)
+    n = p + 0.1 * rng.standard_normal(p.shape)
+    for sigma, cutoff, off, tol in ((0.1, 3.0, 2.5, 1e-5), (0.05, 6.0, 5.0, 1e-4)):
+        surf = IMLSSurface(p, n, sigma=sigma, cutoff=cutoff)
+        q = (1.0 + off * sigma) * unit_sphere_points(rng, 40)
+        got = surf.project(q, iterations=1)
+        want = np.array([brute_force_projection(p, surf.normals, x, sigma=sigma, cutoff=cutoff, iterations=1)
+                         for x in q])
+        assert got.defined.mean() > 0.8  # the others stay put, as in the brute force
+        np.testing.assert_allclose(got.positions, want, rtol=0, atol=tol * sigma)
+    with pytest.raises(ValueError, match="margin must be at most"):
+        IMLSSurface(p, n, sigma=0.1).project(p[:3], margin=200.0)
+
+
 def test_kernel_exp_is_accurate_over_its_range():
-    """The projection's branch-free single-precision exp (a degree-9 polynomial and six
-    squarings) against numpy's: relative error below 1e-5 for every exponent up to 36
-    (cutoff 6), 6e-6 up to 9 (cutoff 3)."""
+    """The projection's branch-free exp (a degree-9 polynomial and six squarings) against
+    numpy's, for every exponent up to 36 (cutoff 6): in double precision (the APSS sums)
+    relative error below 1e-12; in single precision (the IMLS sums) below 1e-5, and 6e-6
+    up to 9 (cutoff 3)."""
     import numba
 
-    from mlspipe.kernels.imls import EXPNEG_MAX_CUTOFF, _expneg
+    from mlspipe.kernels.imls import _EXP32, _EXP64, EXPNEG_MAX_CUTOFF, _expneg
 
     @numba.njit(fastmath=True)
-    def evaluate(y):
+    def evaluate(y, e):
         out = np.empty_like(y)
         for i in range(y.size):
-            out[i] = _expneg(y[i])
+            out[i] = _expneg(y[i], e)
         return out
 
-    y = np.r_[np.linspace(0.0, EXPNEG_MAX_CUTOFF**2, 1_000_001), 1e-30, 0.5 ** 60].astype(np.float32)
-    got = evaluate(y)
+    y = np.r_[np.linspace(0.0, EXPNEG_MAX_CUTOFF**2, 1_000_001), 1e-300, 0.5 ** 60]
+    rel = np.abs(evaluate(y, _EXP64) / np.exp(-y) - 1.0)
+    assert rel.max() < 1e-12  # measured 1.5e-13
+    y32 = y.astype(np.float32)
+    got = evaluate(y32, _EXP32)
     assert got.dtype == np.float32
-    rel = np.abs(got / np.exp(-y.astype(np.float64)) - 1.0)
+    rel = np.abs(got / np.exp(-y32.astype(np.float64)) - 1.0)
     assert rel.max() < 1e-5  # measured 9.5e-6
-    assert rel[y <= 9.0].max() < 6e-6  # measured 5.2e-6
+    assert rel[y32 <= 9.0].max() < 6e-6  # measured 5.2e-6
 
 
 @pytest.mark.parametrize("cutoff", [1.5, 5.0, 6.0])

@@ -241,30 +241,31 @@ def imls_grid(x: FloatArray, y: FloatArray, points: FloatArray, normals: FloatAr
 EXPNEG_MAX_CUTOFF = 6.0
 
 # exp(-z) on [0, 36/64]: the degree-9 polynomial interpolating it at the Chebyshev nodes
-# (computed in 40-digit arithmetic; error below 3e-15), rounded to single precision
-_E = tuple(np.float32(c) for c in (
-    0.9999999999999987, -0.9999999999995401, 0.499999999972985, -0.16666666605038913, 0.0416666595170147,
-    -0.008333285597061885, 0.0013886942682746904, -0.00019791906282923117, 2.403721270939044e-05,
-    -2.0838782607272764e-06))
-_E0, _E1, _E2, _E3, _E4, _E5, _E6, _E7, _E8, _E9 = _E
+# (computed in 40-digit arithmetic; error below 3e-15), then 36, 1/64 and 0, in double and in
+# single precision: :func:`_expneg` computes in the precision of the constants it is given
+_EXP_COEFFS = (0.9999999999999987, -0.9999999999995401, 0.499999999972985, -0.16666666605038913,
+               0.0416666595170147, -0.008333285597061885, 0.0013886942682746904, -0.00019791906282923117,
+               2.403721270939044e-05, -2.0838782607272764e-06, 36.0, 0.015625, 0.0)
+_EXP64 = tuple(float(c) for c in _EXP_COEFFS)
+_EXP32 = tuple(np.float32(c) for c in _EXP_COEFFS)
 _F0 = np.float32(0.0)
-_F36 = np.float32(36.0)
-_F64TH = np.float32(0.015625)
 
 
 @numba.njit(inline="always", fastmath=True, cache=True)
-def _expneg(y):
-    """exp(-y) in single precision for float32 0 <= y <= 36, relative error below 1e-5,
-    branch-free and vectorisable (8 lanes with AVX2).
+def _expneg(y, e):
+    """exp(-y) for 0 <= y <= 36, branch-free and vectorisable, in the precision of ``e``
+    (``_EXP64``: relative error below 1e-12, 4 lanes per AVX2 vector; ``_EXP32`` with a
+    float32 y: below 1e-5, 8 lanes).
 
     exp(-y) = exp(-y/64)^64: a degree-9 polynomial at z = y/64 <= 0.5625 (the Chebyshev
     interpolant, error below 3e-15), then six squarings, which multiply the relative
-    rounding error by 64: 9.5e-6 at most, 1.4e-6 median, measured over [0, 36]; 5.2e-6 at
-    most for cutoffs up to 3 sigma (y <= 9). numba has no vectorised exp here (no SVML),
-    and this is several times faster than ``math.exp`` in the projection loop.
+    error by 64: in double 1.6e-13 at most, in single 9.5e-6 at most and 1.4e-6 median,
+    measured over [0, 36] (5.2e-6 at most up to cut-off 3, y <= 9). numba has no vectorised
+    exp here (no SVML), and this is several times faster than ``math.exp`` in the loops.
     """
-    z = min(y, _F36) * _F64TH
-    p = _E0 + z * (_E1 + z * (_E2 + z * (_E3 + z * (_E4 + z * (_E5 + z * (_E6 + z * (_E7 + z * (_E8 + z * _E9))))))))
+    z = min(y, e[10]) * e[11]
+    p = e[0] + z * (e[1] + z * (e[2] + z * (e[3] + z * (e[4] + z * (e[5] + z * (e[6] + z * (e[7] + z * (
+        e[8] + z * e[9]))))))))
     p = p * p
     p = p * p
     p = p * p
@@ -296,10 +297,8 @@ def _sphere_step(s0, sg, snx, sny, snz, stx, sty, stz, srr, spherical, inv_s2):
     pp = srr * inv  # weighted mean of |p - x|^2
     den = pp - (bx * bx + by * by + bz * bz)
     num = -sg * inv - (bx * nx + by * ny + bz * nz)
-    # den is the weighted variance of the positions: 0 for a single point (a plane then). The
-    # sums are single precision (relative rounding ~1e-7 of pp): below 1e-5 pp it is rounding,
-    # samples bunched within 0.3% of their distance from x, and no sphere is determined
-    u4 = 0.5 * spherical * num / den if den > 1e-5 * pp else 0.0
+    # den is the weighted variance of the positions: 0 only for a single point (a plane then)
+    u4 = 0.5 * spherical * num / den if den > 1e-12 * pp else 0.0
     ux = nx - 2.0 * u4 * bx
     uy = ny - 2.0 * u4 * by
     uz = nz - 2.0 * u4 * bz
@@ -338,12 +337,15 @@ def _shell_of(d2, inv_shell, nshell):
     return min(int(d2 * inv_shell), nshell - 1)
 
 
+#: Largest margin of the projection, in units of sigma (its lists' offsets are float32)
+_MAX_MARGIN = 1000.0
+
 #: Local lists are padded to a multiple of this (the float32 lanes of an AVX2 vector)
 _LANES = 8
 
 
 @numba.njit(inline="always", cache=True)
-def _pad_list(m, lpx, lpy, lpz, lnx, lny, lnz, inv_s, pad):
+def _pad_list(m, lpx, lpy, lpz, lnx, lny, lnz, pad):
     """Pad a local list of m entries to a multiple of ``_LANES`` with samples at offset
     (pad, 0, 0) and normal 0, beyond the cut-off (weight 0, every term 0); returns the
     padded length. The sums' loop then has no scalar remainder: with float32 lists that
@@ -352,11 +354,11 @@ def _pad_list(m, lpx, lpy, lpz, lnx, lny, lnz, inv_s, pad):
     mp = -(-m // _LANES) * _LANES
     for t in range(m, mp):
         lpx[t] = pad
-        lpy[t] = _F0
-        lpz[t] = _F0
-        lnx[t] = _F0
-        lny[t] = _F0
-        lnz[t] = _F0
+        lpy[t] = 0.0
+        lpz[t] = 0.0
+        lnx[t] = 0.0
+        lny[t] = 0.0
+        lnz[t] = 0.0
     return mp
 
 
@@ -393,7 +395,7 @@ def _compact(x, y, z, nscan, cpx, cpy, cpz, cnx, cny, cnz, reach2, lpx, lpy, lpz
         lnx[t] = np.float32(cnx[j])
         lny[t] = np.float32(cny[j])
         lnz[t] = np.float32(cnz[j])
-    return _pad_list(m, lpx, lpy, lpz, lnx, lny, lnz, inv_s, pad)
+    return _pad_list(m, lpx, lpy, lpz, lnx, lny, lnz, pad)
 
 
 @numba.njit(inline="always", fastmath=True, cache=True)
@@ -411,35 +413,31 @@ def _compact_indexed(x, y, z, idx, points, normals, reach2, lpx, lpy, lpz, lnx, 
         lny[m] = np.float32(normals[i, 1])
         lnz[m] = np.float32(normals[i, 2])
         m += np.int64(tx * tx + ty * ty + tz * tz < reach2)
-    return _pad_list(m, lpx, lpy, lpz, lnx, lny, lnz, inv_s, pad)
+    return _pad_list(m, lpx, lpy, lpz, lnx, lny, lnz, pad)
 
 
 @numba.njit(inline="always", fastmath=True, cache=True)
-def _weighted_pair(x, y, z, px, py, pz, nx, ny, nz, inv_s2, r2max):
-    """One sample's terms: t = x - p, |t|^2, its truncated Gaussian weight w and w n.t (all float32:
-    x and p as offsets from the same origin)."""
+def _weighted_pair(x, y, z, px, py, pz, nx, ny, nz, cut2, e):
+    """One sample's terms, in units of sigma: t = x - p, |t|^2, its weight w = exp(-|t|^2)
+    (0 from the cut-off |t|^2 >= cut2 on) and w n.t, in the precision of ``e``."""
     tx = x - px
     ty = y - py
     tz = z - pz
     r2 = tx * tx + ty * ty + tz * tz
-    w = _expneg(r2 * inv_s2)
-    w = w if r2 < r2max else _F0
+    w = _expneg(r2, e)
+    w = w if r2 < cut2 else e[12]
     return tx, ty, tz, r2, w, w * (nx * tx + ny * ty + nz * tz)
 
 
 @numba.njit(inline="always", fastmath=True, cache=True)
-def _weighted_sums(x, y, z, m, lpx, lpy, lpz, lnx, lny, lnz, inv_s2, r2max, sphere):
-    """The step's Gaussian-weighted sums over the local list, with t = x - p_j and
-    g = n_j . t: sum w, w g, w n, w t, and for IMLS w g t, for APSS w |t|^2 (the other
-    three are returned as 0). One branch-free, vectorised loop for each kind of step:
-    written once with the loop-invariant branch inside, it measured 1.02-1.05x slower.
+def _imls_sums(x, y, z, m, lpx, lpy, lpz, lnx, lny, lnz, cut2):
+    """The IMLS step's Gaussian-weighted sums over the local list, in units of sigma, with
+    t = x - p_j and g = n_j . t: sum w, w g, w n, w t and w g t, returned as float64.
 
-    In single precision, 8 pairs per AVX2 vector instead of 4: x (float32) and the list's
-    positions are offsets from the point the list was made at (at most the support plus
-    the margin away, so t keeps 7 significant digits whatever the coordinates' origin),
-    and the sums are returned as float64 for the step. The projection then ends within
-    about 1e-8 sigma of the double-precision one (median on the bunny; 2.4e-6 sigma at
-    most), in 0.8x the time (docs/meshes.md)."""
+    x and the list's positions are offsets from the point the list was made at, divided by
+    sigma (float32: 7 significant digits whatever the coordinates' origin and scale, and
+    no overflow or underflow), and the sums run in single precision: one branch-free loop,
+    8 pairs per AVX2 vector (0.8x of the whole projection's time)."""
     s0 = _F0
     sg = _F0
     snx = _F0
@@ -451,37 +449,54 @@ def _weighted_sums(x, y, z, m, lpx, lpy, lpz, lnx, lny, lnz, inv_s2, r2max, sphe
     sgx = _F0
     sgy = _F0
     sgz = _F0
-    srr = _F0
-    if sphere:
-        for j in range(m):
-            tx, ty, tz, r2, w, wg = _weighted_pair(x, y, z, lpx[j], lpy[j], lpz[j], lnx[j], lny[j], lnz[j],
-                                                    inv_s2, r2max)
-            s0 += w
-            sg += wg
-            snx += w * lnx[j]
-            sny += w * lny[j]
-            snz += w * lnz[j]
-            stx += w * tx
-            sty += w * ty
-            stz += w * tz
-            srr += w * r2
-    else:
-        for j in range(m):
-            tx, ty, tz, r2, w, wg = _weighted_pair(x, y, z, lpx[j], lpy[j], lpz[j], lnx[j], lny[j], lnz[j],
-                                                    inv_s2, r2max)
-            s0 += w
-            sg += wg
-            snx += w * lnx[j]
-            sny += w * lny[j]
-            snz += w * lnz[j]
-            stx += w * tx
-            sty += w * ty
-            stz += w * tz
-            sgx += wg * tx
-            sgy += wg * ty
-            sgz += wg * tz
-    return (float(s0), float(sg), float(snx), float(sny), float(snz), float(stx), float(sty), float(stz),
-            float(sgx), float(sgy), float(sgz), float(srr))
+    for j in range(m):
+        tx, ty, tz, r2, w, wg = _weighted_pair(x, y, z, lpx[j], lpy[j], lpz[j], lnx[j], lny[j], lnz[j], cut2, _EXP32)
+        s0 += w
+        sg += wg
+        snx += w * lnx[j]
+        sny += w * lny[j]
+        snz += w * lnz[j]
+        stx += w * tx
+        sty += w * ty
+        stz += w * tz
+        sgx += wg * tx
+        sgy += wg * ty
+        sgz += wg * tz
+    return (np.float64(s0), np.float64(sg), np.float64(snx), np.float64(sny), np.float64(snz), np.float64(stx), np.float64(sty), np.float64(stz),
+            np.float64(sgx), np.float64(sgy), np.float64(sgz))
+
+
+@numba.njit(inline="always", fastmath=True, cache=True)
+def _sphere_sums(x, y, z, m, lpx, lpy, lpz, lnx, lny, lnz, cut2):
+    """The APSS step's sums (:func:`_imls_sums`' first eight and w |t|^2 instead of w g t),
+    in double precision from the same float32 offsets: the sphere fit needs the weighted
+    variance of the positions, pp - |b|^2, which cancels in single precision when the
+    samples in reach are bunched far from x (0.1-0.7 sigma errors, found in review)."""
+    s0 = 0.0
+    sg = 0.0
+    snx = 0.0
+    sny = 0.0
+    snz = 0.0
+    stx = 0.0
+    sty = 0.0
+    stz = 0.0
+    srr = 0.0
+    for j in range(m):
+        nx = np.float64(lnx[j])
+        ny = np.float64(lny[j])
+        nz = np.float64(lnz[j])
+        tx, ty, tz, r2, w, wg = _weighted_pair(x, y, z, np.float64(lpx[j]), np.float64(lpy[j]), np.float64(lpz[j]), nx, ny, nz,
+                                                cut2, _EXP64)
+        s0 += w
+        sg += wg
+        snx += w * nx
+        sny += w * ny
+        snz += w * nz
+        stx += w * tx
+        sty += w * ty
+        stz += w * tz
+        srr += w * r2
+    return s0, sg, snx, sny, snz, stx, sty, stz, srr
 
 
 @numba.njit(inline="always", cache=True)
@@ -531,13 +546,13 @@ def _imls_project_cells_kernel(queries, points, normals, order, cell_ptr, groups
     reach2 = reach * reach
     margin2 = margin * margin
     # the local lists hold offsets in units of sigma (float32: no overflow or underflow at any
-    # scale), so the sums' kernel is exp(-r^2) cut at r^2 < cutoff^2
+    # scale): the sums' kernel is exp(-r^2) cut at r^2 < cutoff^2, and each step is computed in
+    # those units, its displacement scaled back by sigma
     sigma = 1.0 / math.sqrt(inv_s2)
     inv_s = 1.0 / sigma
-    one32 = np.float32(1.0)
     cut2 = np.float32(r2max * inv_s2)
+    cut64 = np.float64(cut2)  # the same cut-off in both precisions (numba's float() keeps float32)
     pad = np.float32(4.0 * reach * inv_s)  # a list's padding: |x - p| >= 4 reach - margin, beyond the cut-off
-    c2 = 2.0 * inv_s2
     slack = 1.0 + 1e-9
     for c in numba.prange(ncell):
         g = groups[c]
@@ -638,37 +653,36 @@ def _imls_project_cells_kernel(queries, points, normals, order, cell_ptr, groups
                     y0 = y
                     z0 = z
                     nrel += 1
-                s0, sg, snx, sny, snz, stx, sty, stz, sgx, sgy, sgz, srr = _weighted_sums(
-                    np.float32((x - x0) * inv_s), np.float32((y - y0) * inv_s), np.float32((z - z0) * inv_s), m,
-                    lpx, lpy, lpz, lnx, lny, lnz, one32, cut2, sphere)
-                # back to the coordinates' units: t and g = n.t scale with sigma
-                sg *= sigma
-                stx *= sigma
-                sty *= sigma
-                stz *= sigma
-                sgx *= sigma * sigma
-                sgy *= sigma * sigma
-                sgz *= sigma * sigma
-                srr *= sigma * sigma
-                if not s0 > 0.0:
-                    st_q = 1
-                    break
+                # the step in units of sigma (1 / sigma^2 = 1 there), its displacement scaled back
+                dx0 = np.float32((x - x0) * inv_s)
+                dy0 = np.float32((y - y0) * inv_s)
+                dz0 = np.float32((z - z0) * inv_s)
                 if sphere:
-                    ok, dx, dy, dz = _sphere_step(s0, sg, snx, sny, snz, stx, sty, stz, srr, spherical, inv_s2)
+                    s0, sg, snx, sny, snz, stx, sty, stz, srr = _sphere_sums(
+                        np.float64(dx0), np.float64(dy0), np.float64(dz0), m, lpx, lpy, lpz, lnx, lny, lnz, cut64)
+                    if not s0 > 0.0:
+                        st_q = 1
+                        break
+                    ok, dx, dy, dz = _sphere_step(s0, sg, snx, sny, snz, stx, sty, stz, srr, spherical, 1.0)
                     if not ok:
                         st_q = 1
                         break
-                    x += dx
-                    y += dy
-                    z += dz
+                    x += sigma * dx
+                    y += sigma * dy
+                    z += sigma * dz
                 else:
+                    s0, sg, snx, sny, snz, stx, sty, stz, sgx, sgy, sgz = _imls_sums(
+                        dx0, dy0, dz0, m, lpx, lpy, lpz, lnx, lny, lnz, cut2)
+                    if not s0 > 0.0:
+                        st_q = 1
+                        break
                     f = sg / s0
-                    gx = (snx - c2 * (sgx - f * stx)) / s0
-                    gy = (sny - c2 * (sgy - f * sty)) / s0
-                    gz = (snz - c2 * (sgz - f * stz)) / s0
-                    x -= f * gx
-                    y -= f * gy
-                    z -= f * gz
+                    gx = (snx - 2.0 * (sgx - f * stx)) / s0
+                    gy = (sny - 2.0 * (sgy - f * sty)) / s0
+                    gz = (snz - 2.0 * (sgz - f * stz)) / s0
+                    x -= sigma * f * gx
+                    y -= sigma * f * gy
+                    z -= sigma * f * gz
                 it += 1
             out[q, 0] = x
             out[q, 1] = y
@@ -719,8 +733,10 @@ def imls_project_cells(queries: FloatArray, points: FloatArray, normals: FloatAr
     to the samples within the cut-off, with the same Gaussian weights (APSS,
     :func:`_sphere_step`); the sums are the same, plus :math:`\sum\phi |t|^2`.
 
-    The sums are single precision (:func:`_weighted_sums`): positions within about 1e-7
-    sigma of a double-precision evaluation.
+    The IMLS sums are single precision (:func:`_imls_sums`), the APSS sums double
+    (:func:`_sphere_sums`), both over float32 offsets in units of sigma: near the surface
+    positions within about 1e-7 sigma of a double-precision evaluation
+    (:meth:`mlspipe.mls.IMLSSurface.project` gives the bounds).
 
     Parameters
     ----------
@@ -776,6 +792,8 @@ def imls_project_cells(queries: FloatArray, points: FloatArray, normals: FloatAr
         raise ValueError(f"cutoff must be in (0, {EXPNEG_MAX_CUTOFF:g}] for the projection (its exp), got {cutoff}")
     if not 1e-150 < sigma < 1e150:  # 1 / sigma^2 and (cutoff sigma)^2 must be finite and nonzero
         raise ValueError(f"sigma must be in (1e-150, 1e150) for the projection, got {sigma}")
+    if not 0.0 < margin <= _MAX_MARGIN * sigma:  # the lists' float32 offsets, in units of sigma
+        raise ValueError(f"margin must be in (0, {_MAX_MARGIN:g} sigma] for the projection, got {margin}")
     q = np.ascontiguousarray(queries, np.float64)
     m, d = q.shape
     if d == 2:  # the 3D kernel with z = 0 everywhere is exactly the 2D computation
