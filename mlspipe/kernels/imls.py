@@ -365,13 +365,12 @@ def _pad_list(m, lpx, lpy, lpz, lnx, lny, lnz, pad):
 @numba.njit(inline="always", fastmath=True, cache=True)
 def _compact(x, y, z, nscan, cpx, cpy, cpz, cnx, cny, cnz, reach2, lpx, lpy, lpz, lnx, lny, lnz, kept, inv_s, pad):
     """Copy the first ``nscan`` candidates that lie within sqrt(reach2) of (x, y, z) to the
-    front of the ``l*`` arrays (float32: positions as offsets (p - (x, y, z)) / sigma, with
-    ``inv_s`` = 1 / sigma, and normals),
-    in their order, then padded (:func:`_pad_list`); returns the padded length. Four loops,
-    none with a branch (a branch here
-    mispredicts half the time): the distance test of every candidate (in double
-    precision), a vectorisable loop, into ``kept``; the kept candidates' places, compacted
-    in ``kept`` itself (place m <= j is written after flag j is read); then their
+    front of the ``l*`` arrays, in their order, as float32: positions as offsets
+    (p - (x, y, z)) / sigma (``inv_s`` = 1 / sigma), and normals; then pad the list
+    (:func:`_pad_list`) and return its padded length. Four loops, none with a branch (a
+    branch here mispredicts half the time): the distance test of every candidate (in
+    double precision), a vectorisable loop, into ``kept``; the kept candidates' places,
+    compacted in ``kept`` itself (place m <= j is written after flag j is read); then their
     positions, then their normals (a copy of six arrays in one loop took 1.3-1.4x as long
     as these two, stand-alone).
     """
@@ -462,8 +461,8 @@ def _imls_sums(x, y, z, m, lpx, lpy, lpz, lnx, lny, lnz, cut2):
         sgx += wg * tx
         sgy += wg * ty
         sgz += wg * tz
-    return (np.float64(s0), np.float64(sg), np.float64(snx), np.float64(sny), np.float64(snz), np.float64(stx), np.float64(sty), np.float64(stz),
-            np.float64(sgx), np.float64(sgy), np.float64(sgz))
+    f = np.float64  # numba's float() of a float32 stays float32
+    return f(s0), f(sg), f(snx), f(sny), f(snz), f(stx), f(sty), f(stz), f(sgx), f(sgy), f(sgz)
 
 
 @numba.njit(inline="always", fastmath=True, cache=True)
@@ -485,8 +484,10 @@ def _sphere_sums(x, y, z, m, lpx, lpy, lpz, lnx, lny, lnz, cut2):
         nx = np.float64(lnx[j])
         ny = np.float64(lny[j])
         nz = np.float64(lnz[j])
-        tx, ty, tz, r2, w, wg = _weighted_pair(x, y, z, np.float64(lpx[j]), np.float64(lpy[j]), np.float64(lpz[j]), nx, ny, nz,
-                                                cut2, _EXP64)
+        px = np.float64(lpx[j])  # numba's float() of a float32 stays float32
+        py = np.float64(lpy[j])
+        pz = np.float64(lpz[j])
+        tx, ty, tz, r2, w, wg = _weighted_pair(x, y, z, px, py, pz, nx, ny, nz, cut2, _EXP64)
         s0 += w
         sg += wg
         snx += w * nx
