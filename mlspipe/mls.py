@@ -160,9 +160,9 @@ class _CellProjected:
         single precision, the APSS step's in double; the steps and the positions are
         double precision. Near the surface the result agrees with a double-precision
         evaluation to about 1e-7 sigma (IMLS on the bunny benchmark: median 1e-8 sigma, at
-        most 5e-7; APSS: at most 1e-8). One IMLS step from far off the surface is less
-        accurate, as the gradient's sums cancel: up to 1e-5 sigma from 2.5 sigma away
-        (5e-5 from 5 sigma at cutoff 6). A sample within about 1e-7 (relative) of the
+        most 5e-7; APSS: at most 1e-8). One IMLS step from far off the surface is a
+        little less accurate: up to 1e-6 sigma from 2.5 sigma away, 2e-5 from 5 sigma at
+        cutoff 6. A sample within about 1e-7 (relative) of the
         cut-off may count or not: its weight is exp(-cutoff^2) there. :meth:`__call__`
         (and :meth:`grid`) evaluate f in double precision. ``docs/meshes.md`` has the
         measurements.

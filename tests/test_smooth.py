@@ -82,13 +82,13 @@ def test_projection_is_invariant_to_scale_and_origin(rng):
 
 
 def test_one_step_from_far_off_the_surface_is_within_its_stated_error(rng):
-    """The IMLS sums are single precision; far from the surface the gradient's
-    sum w g t - f sum w t cancels (all g close to f), so one step from 2.5 sigma off (and
-    5 sigma at cutoff 6) is less accurate than near the surface: docs/meshes.md states
-    1e-5 sigma and 1e-4 sigma, measured 6e-6 and 5e-5 in review."""
+    """The IMLS sums are single precision; far from the surface every g = n.t is close to
+    f, and the gradient's sum w (g - f) t cancels unless the sums are centred (on the first
+    sample's g): one step from 2.5 sigma off within 2e-6 sigma (measured 8e-7; 7.7e-6 before
+    the centring), from 5 sigma off at cutoff 6 within 5e-5 sigma (measured 1.8e-5; 5e-5)."""
     p = unit_sphere_points(rng, 600)
     n = p + 0.1 * rng.standard_normal(p.shape)
-    for sigma, cutoff, off, tol in ((0.1, 3.0, 2.5, 1e-5), (0.05, 6.0, 5.0, 1e-4)):
+    for sigma, cutoff, off, tol in ((0.1, 3.0, 2.5, 2e-6), (0.05, 6.0, 5.0, 5e-5)):
         surf = IMLSSurface(p, n, sigma=sigma, cutoff=cutoff)
         q = (1.0 + off * sigma) * unit_sphere_points(rng, 40)
         got = surf.project(q, iterations=1)

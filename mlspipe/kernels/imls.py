@@ -431,38 +431,44 @@ def _weighted_pair(x, y, z, px, py, pz, nx, ny, nz, cut2, e):
 @numba.njit(inline="always", fastmath=True, cache=True)
 def _imls_sums(x, y, z, m, lpx, lpy, lpz, lnx, lny, lnz, cut2):
     """The IMLS step's Gaussian-weighted sums over the local list, in units of sigma, with
-    t = x - p_j and g = n_j . t: sum w, w g, w n, w t and w g t, returned as float64.
+    t = x - p_j and h = n_j . t - c: sum w, w h, w n, w t and w h t, returned as float64
+    with c, the first sample's n . t (m >= 1).
 
     x and the list's positions are offsets from the point the list was made at, divided by
     sigma (float32: 7 significant digits whatever the coordinates' origin and scale, and
     no overflow or underflow), and the sums run in single precision: one branch-free loop,
-    8 pairs per AVX2 vector (0.8x of the whole projection's time)."""
+    8 pairs per AVX2 vector (0.8x of the whole projection's time). The gradient needs
+    sum w (g - f) t = sum w h t - (f - c) sum w t: with g itself (every g close to f far from
+    the surface) that difference cancelled, and one step from 2.5 sigma off was 1e-5 sigma
+    off the double-precision one; centred on c, only the spread of g around it is summed."""
+    c = lnx[0] * (x - lpx[0]) + lny[0] * (y - lpy[0]) + lnz[0] * (z - lpz[0])
     s0 = _F0
-    sg = _F0
+    sh = _F0
     snx = _F0
     sny = _F0
     snz = _F0
     stx = _F0
     sty = _F0
     stz = _F0
-    sgx = _F0
-    sgy = _F0
-    sgz = _F0
+    shx = _F0
+    shy = _F0
+    shz = _F0
     for j in range(m):
         tx, ty, tz, r2, w, wg = _weighted_pair(x, y, z, lpx[j], lpy[j], lpz[j], lnx[j], lny[j], lnz[j], cut2, _EXP32)
+        wh = wg - w * c
         s0 += w
-        sg += wg
+        sh += wh
         snx += w * lnx[j]
         sny += w * lny[j]
         snz += w * lnz[j]
         stx += w * tx
         sty += w * ty
         stz += w * tz
-        sgx += wg * tx
-        sgy += wg * ty
-        sgz += wg * tz
+        shx += wh * tx
+        shy += wh * ty
+        shz += wh * tz
     f = np.float64  # numba's float() of a float32 stays float32
-    return f(s0), f(sg), f(snx), f(sny), f(snz), f(stx), f(sty), f(stz), f(sgx), f(sgy), f(sgz)
+    return f(c), f(s0), f(sh), f(snx), f(sny), f(snz), f(stx), f(sty), f(stz), f(shx), f(shy), f(shz)
 
 
 @numba.njit(inline="always", fastmath=True, cache=True)
@@ -672,15 +678,19 @@ def _imls_project_cells_kernel(queries, points, normals, order, cell_ptr, groups
                     y += sigma * dy
                     z += sigma * dz
                 else:
-                    s0, sg, snx, sny, snz, stx, sty, stz, sgx, sgy, sgz = _imls_sums(
+                    if m == 0:
+                        st_q = 1
+                        break
+                    gref, s0, sh, snx, sny, snz, stx, sty, stz, shx, shy, shz = _imls_sums(
                         dx0, dy0, dz0, m, lpx, lpy, lpz, lnx, lny, lnz, cut2)
                     if not s0 > 0.0:
                         st_q = 1
                         break
-                    f = sg / s0
-                    gx = (snx - 2.0 * (sgx - f * stx)) / s0
-                    gy = (sny - 2.0 * (sgy - f * sty)) / s0
-                    gz = (snz - 2.0 * (sgz - f * stz)) / s0
+                    fc = sh / s0  # f - gref
+                    f = gref + fc
+                    gx = (snx - 2.0 * (shx - fc * stx)) / s0
+                    gy = (sny - 2.0 * (shy - fc * sty)) / s0
+                    gz = (snz - 2.0 * (shz - fc * stz)) / s0
                     x -= sigma * f * gx
                     y -= sigma * f * gy
                     z -= sigma * f * gz
