@@ -210,11 +210,8 @@ class _CellProjected:
         iterations = int(iterations)
         if iterations < 0:
             raise ValueError(f"iterations must be >= 0, got {iterations}")
-        if not 1e-150 < self.sigma < 1e150:  # the kernel's 1 / sigma^2 and (cutoff sigma)^2 must be finite
-            raise ValueError(f"sigma must be in (1e-150, 1e150) for the projection, got {self.sigma}")
         margin = 0.125 * self.sigma if margin is None else positive(margin, "margin")
-        if margin > 1000.0 * self.sigma:  # the kernel's lists hold float32 offsets in units of sigma
-            raise ValueError(f"margin must be at most 1000 sigma ({1000.0 * self.sigma:g}), got {margin}")
+        _imls.check_projection_scales(self.sigma, margin)  # before the cells (their grid needs them too)
         cell = 2.5 * self.sigma if cell is None else positive(cell, "cell")
         out = q.copy()
         m = q.shape[0]

@@ -521,7 +521,7 @@ def _empty6_f32(n):
 
 @numba.njit(parallel=True, cache=True, fastmath=True)
 def _imls_project_cells_kernel(queries, points, normals, order, cell_ptr, groups, cand_ptr, cand_idx, centres,
-                               nshell, inv_s2, r2max, margin, iters, out, done, status, sphere, spherical,
+                               nshell, sigma, cutoff, margin, iters, out, done, status, sphere, spherical,
                                list_centres, list_radius, relisted):
     """Project the queries of each cell, all steps at once, on the cell's candidates (3D).
 
@@ -530,7 +530,7 @@ def _imls_project_cells_kernel(queries, points, normals, order, cell_ptr, groups
     curvature: 1 a sphere fit, 0 a plane fit). Both come from the same weighted sums.
 
     Cell ``c`` takes candidate list ``groups[c]``. With ``nshell > 0`` it keeps only
-    those that can be within reach (``sqrt(r2max) + margin``) of one of its queries,
+    those that can be within reach (``cutoff * sigma + margin``) of one of its queries,
     sorted into ``nshell`` shells of equal width in squared distance to ``centres[c]``;
     a query at distance delta from the centre then compacts only the shells that can
     hold a sample within reach of it (triangle inequality: d <= reach + delta).
@@ -549,15 +549,14 @@ def _imls_project_cells_kernel(queries, points, normals, order, cell_ptr, groups
     reordered sums; all values are finite).
     """
     ncell = cell_ptr.size - 1
-    reach = math.sqrt(r2max) + margin
+    reach = cutoff * sigma + margin
     reach2 = reach * reach
     margin2 = margin * margin
     # the local lists hold offsets in units of sigma (float32: no overflow or underflow at any
     # scale): the sums' kernel is exp(-r^2) cut at r^2 < cutoff^2, and each step is computed in
     # those units, its displacement scaled back by sigma
-    sigma = 1.0 / math.sqrt(inv_s2)
     inv_s = 1.0 / sigma
-    cut2 = np.float32(r2max * inv_s2)
+    cut2 = np.float32(cutoff * cutoff)
     cut64 = np.float64(cut2)  # the same cut-off in both precisions (numba's float() keeps float32)
     pad = np.float32(4.0 * reach * inv_s)  # a list's padding: |x - p| >= 4 reach - margin, beyond the cut-off
     slack = 1.0 + 1e-9
@@ -708,6 +707,17 @@ def _pad_z(a):
     return np.ascontiguousarray(np.c_[a, np.zeros(a.shape[0])])
 
 
+def check_projection_scales(sigma: float, margin: float) -> None:
+    """Raise ValueError unless :func:`imls_project_cells` can work at this sigma and margin:
+    sigma in (1e-150, 1e150), so that sigma^2 and 1 / sigma^2 are finite and nonzero, and
+    0 < margin <= ``_MAX_MARGIN`` sigma (its local lists hold float32 offsets in units of sigma)."""
+    if not 1e-150 < sigma < 1e150:
+        raise ValueError(f"sigma must be in (1e-150, 1e150) for the projection, got {sigma}")
+    if not 0.0 < margin <= _MAX_MARGIN * sigma:
+        raise ValueError(f"margin must be at most {_MAX_MARGIN:g} sigma ({_MAX_MARGIN * sigma:g}) and positive "
+                         f"for the projection, got {margin}")
+
+
 def imls_project_cells(queries: FloatArray, points: FloatArray, normals: FloatArray, order: IntArray,
                        cell_ptr: IntArray, cand_ptr: IntArray, cand_idx: IntArray, *, sigma: float,
                        cutoff: float, margin: float, iterations, out: FloatArray | None = None,
@@ -801,10 +811,7 @@ def imls_project_cells(queries: FloatArray, points: FloatArray, normals: FloatAr
     """
     if not 0.0 < cutoff <= EXPNEG_MAX_CUTOFF:
         raise ValueError(f"cutoff must be in (0, {EXPNEG_MAX_CUTOFF:g}] for the projection (its exp), got {cutoff}")
-    if not 1e-150 < sigma < 1e150:  # 1 / sigma^2 and (cutoff sigma)^2 must be finite and nonzero
-        raise ValueError(f"sigma must be in (1e-150, 1e150) for the projection, got {sigma}")
-    if not 0.0 < margin <= _MAX_MARGIN * sigma:  # the lists' float32 offsets, in units of sigma
-        raise ValueError(f"margin must be in (0, {_MAX_MARGIN:g} sigma] for the projection, got {margin}")
+    check_projection_scales(sigma, margin)
     q = np.ascontiguousarray(queries, np.float64)
     m, d = q.shape
     if d == 2:  # the 3D kernel with z = 0 everywhere is exactly the 2D computation
@@ -858,6 +865,6 @@ def imls_project_cells(queries: FloatArray, points: FloatArray, normals: FloatAr
                                np.ascontiguousarray(order, np.int64), np.ascontiguousarray(cell_ptr, np.int64),
                                groups, np.ascontiguousarray(cand_ptr, np.int64),
                                np.ascontiguousarray(cand_idx, np.int64), centres, nshell,
-                               1.0 / sigma**2, (cutoff * sigma) ** 2, float(margin), iters, out, done, status,
+                               float(sigma), float(cutoff), float(margin), iters, out, done, status,
                                bool(sphere), float(spherical), list_centres, list_radius, relisted)
     return out, done, status
