@@ -483,11 +483,20 @@ def _turns(u: FloatArray, w: FloatArray) -> BoolArray:
     return np.einsum("ij,ij->i", u, w) <= _BOUNDARY_CORNER_COS * np.linalg.norm(u, axis=1) * np.linalg.norm(w, axis=1)
 
 
+def _face_cross(x: FloatArray, faces: np.ndarray) -> FloatArray:
+    """Each face's (b - a) x (c - a): its normal times twice its area (zero if degenerate)."""
+    a = x[faces]
+    return np.cross(a[:, 1] - a[:, 0], a[:, 2] - a[:, 0])
+
+
+def _tangent_part(d: FloatArray, nrm: FloatArray) -> FloatArray:
+    """The part of each row of ``d`` in the plane orthogonal to the unit normal in ``nrm``."""
+    return d - np.einsum("ij,ij->i", d, nrm)[:, None] * nrm
+
+
 def _folded(x: FloatArray, faces: np.ndarray, up: FloatArray) -> BoolArray:
     """Faces whose normal points against ``up`` (one vector per face), or of zero area."""
-    a = x[faces]
-    normal = np.cross(a[:, 1] - a[:, 0], a[:, 2] - a[:, 0])
-    return np.einsum("ij,ij->i", normal, up) <= 0.0
+    return np.einsum("ij,ij->i", _face_cross(x, faces), up) <= 0.0
 
 
 #: Share of folded faces above which :func:`smooth_arrays` warns (the noisy bunny: 0.05%).
@@ -504,8 +513,7 @@ def _count_folded(out: FloatArray, v: FloatArray, faces: np.ndarray, nrm: FloatA
         info["folded"] = 0
         return
     up = nrm[faces].sum(axis=1)
-    a = v[faces]
-    counted = (np.einsum("ij,ij->i", up, up) > 0) & np.any(np.cross(a[:, 1] - a[:, 0], a[:, 2] - a[:, 0]) != 0, axis=1)
+    counted = (np.einsum("ij,ij->i", up, up) > 0) & np.any(_face_cross(v, faces) != 0, axis=1)
     folded = int(np.count_nonzero(_folded(out, faces, up) & counted))
     info["folded"] = folded
     if warn and folded > _FOLDED_WARN * max(int(counted.sum()), 1):
@@ -550,7 +558,7 @@ def _relax_tangentially(vertices, faces, movable, *, rounds, weight, reproject):
         nrm, ok = vertex_normals(out, faces)
         d = np.zeros_like(out)
         d[has] = (adj @ out)[has] / degree[has, None] - out[has]
-        d -= np.einsum("ij,ij->i", d, nrm)[:, None] * nrm
+        d = _tangent_part(d, nrm)
         if near.size:  # an open boundary
             start = out.copy()
             up = nrm[near].sum(axis=1)
@@ -569,8 +577,7 @@ def _relax_tangentially(vertices, faces, movable, *, rounds, weight, reproject):
             t = np.divide(t, length, out=np.zeros_like(t), where=length > 0)
             to_mid[corner] = np.einsum("ij,ij->i", to_mid[corner], t[corner])[:, None] * t[corner]
             keep_ring = unfold[on]
-            to_mid = to_mid - np.einsum("ij,ij->i", to_mid, nrm[on])[:, None] * nrm[on]
-            d[on[~keep_ring]] = to_mid[~keep_ring]
+            d[on[~keep_ring]] = _tangent_part(to_mid, nrm[on])[~keep_ring]
         if pinned.size:
             d[pinned[~unfold[pinned]]] = 0.0
         sel = np.flatnonzero(move & ok)
