@@ -507,16 +507,11 @@ def _sphere_sums(x, y, z, m, lpx, lpy, lpz, lnx, lny, lnz, cut2):
 
 
 @numba.njit(inline="always", cache=True)
-def _empty6(n):
-    """Six float64 arrays of length n: positions and normals, one array per coordinate."""
-    return np.empty(n), np.empty(n), np.empty(n), np.empty(n), np.empty(n), np.empty(n)
-
-
-@numba.njit(inline="always", cache=True)
-def _empty6_f32(n):
-    """Six float32 arrays of length n: a local list's position offsets and normals."""
-    f = np.float32
-    return np.empty(n, f), np.empty(n, f), np.empty(n, f), np.empty(n, f), np.empty(n, f), np.empty(n, f)
+def _empty6(n, dtype):
+    """Six arrays of length n: positions and normals, one array per coordinate (float64 for
+    a cell's candidates, float32 for a local list's offsets and normals)."""
+    return (np.empty(n, dtype), np.empty(n, dtype), np.empty(n, dtype), np.empty(n, dtype), np.empty(n, dtype),
+            np.empty(n, dtype))
 
 
 @numba.njit(parallel=True, cache=True, fastmath=True)
@@ -595,7 +590,7 @@ def _imls_project_cells_kernel(queries, points, normals, order, cell_ptr, groups
         nc = shell_end[ns]
         slot = shell_end[:ns].copy()
         # the cell's candidates, contiguous and by shell; then, per query, those within reach
-        cpx, cpy, cpz, cnx, cny, cnz = _empty6(nc)
+        cpx, cpy, cpz, cnx, cny, cnz = _empty6(nc, np.float64)
         for j in range(ncand):
             s = shell[j]
             if s >= ns:
@@ -610,7 +605,7 @@ def _imls_project_cells_kernel(queries, points, normals, order, cell_ptr, groups
             cny[k] = normals[i, 1]
             cnz[k] = normals[i, 2]
         nl = ncand if list_radius > 0.0 else nc  # a new local list may take any of the candidates
-        lpx, lpy, lpz, lnx, lny, lnz = _empty6_f32(nl + _LANES)  # offsets from where the list was made
+        lpx, lpy, lpz, lnx, lny, lnz = _empty6(nl + _LANES, np.float32)  # offsets from where the list was made
         kept = np.empty(nc, np.int64)  # _compact's scratch: the kept candidates' places
         bx = list_centres[g, 0]
         by = list_centres[g, 1]
