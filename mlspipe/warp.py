@@ -418,6 +418,98 @@ def _tri_row(py_i, e1, e2, e3, ready, m, area2, corners, tri_flipped, map_x, map
     return ready, m
 
 
+@numba.njit(inline="always", cache=True)
+def _convex(FXf, FYf, n00, n10, n11, n01):
+    """Whether n00 and n11 lie strictly on opposite sides of the line n10 -> n01: with the
+    cell's two triangles of one orientation (n10 and n01 on opposite sides of the diagonal
+    n00 -> n11) the cell is then a convex quadrilateral, and a row meets it in one span."""
+    xa = FXf[n10]
+    ya = FYf[n10]
+    ux = FXf[n01] - xa
+    uy = FYf[n01] - ya
+    c1 = ux * (FYf[n00] - ya) - uy * (FXf[n00] - xa)
+    c2 = ux * (FYf[n11] - ya) - uy * (FXf[n11] - xa)
+    return c1 * c2 < 0.0
+
+
+@numba.njit(inline="always", cache=True)
+def _split_span(py_i, lo, split, hi, ra, rb, ax, ay, sa, sb, bx, by, tri_flipped, map_x, map_y, count, flipped):
+    """:func:`_span` for two triangles of one orientation side by side on a row: pixels
+    lo..split-1 take the map (ra + ax px, rb + ay px), split..hi (sa + bx px, sb + by px).
+    One loop with a select instead of two short ones (their exits are what a row costs)."""
+    for px_i in range(lo, hi + 1):
+        c = count[py_i, px_i]
+        if c == 0 or (flipped[py_i, px_i] and not tri_flipped):
+            px = float(px_i)
+            left = px_i < split
+            r0 = ra if left else sa
+            r1 = rb if left else sb
+            m0 = ax if left else bx
+            m1 = ay if left else by
+            map_x[py_i, px_i] = r0 + m0 * px
+            map_y[py_i, px_i] = r1 + m1 * px
+            flipped[py_i, px_i] = tri_flipped
+        if c < 65535:
+            count[py_i, px_i] = c + 1
+
+
+@numba.njit(cache=True, error_model="numpy")
+def _affine_called(bx1, by1, bdx, bdy, bsg, cx1, cy1, cdx, cdy, csg, area2, sxa, sya, sxb, syb, sxc, syc):
+    """:func:`_affine`, called rather than inlined into numba's IR (LLVM still inlines it): two
+    inlined copies in :func:`_cell_rows` trip the array analysis of the parallel kernel (an
+    assertion on tuple shapes, numba 0.68)."""
+    return _affine(bx1, by1, bdx, bdy, bsg, cx1, cy1, cdx, cdy, csg, area2, sxa, sya, sxb, syb, sxc, syc)
+
+
+@numba.njit(inline="always", cache=True)
+def _cell_rows(ylo0, yhi0, ylo1, yhi1, ea, eb, ec, ed, ee, eg, area0, area1, corners0, corners1, fl,
+               map_x, map_y, count, flipped):
+    """Both triangles of a convex cell of one orientation, row by row: the row's span from
+    the cell's four sides, split at the diagonal's crossing. The same crossings, rounding
+    and order of triangles on a pixel as :func:`_tri_row` for each triangle (identical
+    maps), with one span per row instead of two."""
+    W = count.shape[1]
+    mxx0, mxy0, mx00, myx0, myy0, my00 = _affine_called(
+        eb[0], eb[1], eb[2], eb[3], eb[4], ec[0], ec[1], ec[2], ec[3], ec[4], area0,
+        corners0[0], corners0[1], corners0[2], corners0[3], corners0[4], corners0[5])
+    mxx1, mxy1, mx01, myx1, myy1, my01 = _affine_called(
+        ee[0], ee[1], ee[2], ee[3], ee[4], eg[0], eg[1], eg[2], eg[3], eg[4], area1,
+        corners1[0], corners1[1], corners1[2], corners1[3], corners1[4], corners1[5])
+    m0 = (mxx0, mxy0, mx00, myx0, myy0, my00)
+    m1 = (mxx1, mxy1, mx01, myx1, myy1, my01)
+    t0_right = ec[4] * ec[3] < 0.0  # the diagonal bounds triangle 0 on its left
+    for py_i in range(min(ylo0, ylo1), max(yhi0, yhi1) + 1):
+        py = float(py_i)
+        lo, hi = _clip_edge(0, W - 1, py, ea, W)
+        lo, hi = _clip_edge(lo, hi, py, eb, W)
+        lo, hi = _clip_edge(lo, hi, py, ee, W)
+        lo, hi = _clip_edge(lo, hi, py, eg, W)
+        if lo > hi:
+            continue
+        in0 = ylo0 <= py_i and py_i <= yhi0
+        in1 = ylo1 <= py_i and py_i <= yhi1
+        ra = mxy0 * py + mx00
+        rb = myy0 * py + my00
+        sa = mxy1 * py + mx01
+        sb = myy1 * py + my01
+        if ec[5] <= py and py < ec[6]:  # the diagonal is on the row: _clip_row's crossing
+            xc = ec[7] if py == ec[5] else ec[0] + (py - ec[1]) * ec[8]
+            split = min(max(math.ceil(min(max(xc, -1.0), float(W))), lo), hi + 1)
+            if t0_right:
+                _split_span(py_i, lo, split, hi, sa, sb, mxx1, myx1, ra, rb, mxx0, myx0, fl, map_x, map_y, count,
+                            flipped)
+            else:
+                _split_span(py_i, lo, split, hi, ra, rb, mxx0, myx0, sa, sb, mxx1, myx1, fl, map_x, map_y, count,
+                            flipped)
+        elif in0 and not in1:
+            _span(py_i, lo, hi, ra, rb, mxx0, myx0, fl, map_x, map_y, count, flipped)
+        elif in1 and not in0:
+            _span(py_i, lo, hi, sa, sb, mxx1, myx1, fl, map_x, map_y, count, flipped)
+        else:  # both triangles on a row the diagonal is not on (a tie at a node's row): one by one
+            _tri_row(py_i, ea, eb, ec, True, m0, area0, corners0, fl, map_x, map_y, count, flipped)
+            _tri_row(py_i, ed, ee, eg, True, m1, area1, corners1, fl, map_x, map_y, count, flipped)
+
+
 @numba.njit(parallel=True, cache=True, error_model="numpy")
 def _raster_kernel(FXf, FYf, nx, ny, x0, y0, step, row_lo, row_hi, nbands, map_x, map_y, count, flipped):
     H, W = count.shape
@@ -466,6 +558,11 @@ def _raster_kernel(FXf, FYf, nx, ny, x0, y0, step, row_lo, row_hi, nbands, map_x
                 sy0 = y0 + step * j
                 corners0 = (sx0, sy0, sx0 + step, sy0, sx0 + step, sy0 + step)  # n00, n10, n11
                 corners1 = (sx0, sy0, sx0 + step, sy0 + step, sx0, sy0 + step)  # n00, n11, n01
+                if ok0 and ok1 and o0 == o1 and _convex(FXf, FYf, n00, n10, n11, n01):
+                    # the common case: one loop over the cell's rows, each split at the diagonal
+                    _cell_rows(ylo0, yhi0, ylo1, yhi1, ea, eb, ec, ed, ee, eg, area0, area1, corners0, corners1,
+                               fl0, map_x, map_y, count, flipped)
+                    continue
                 ready0 = False  # the affine maps, set up at each triangle's first row with pixels
                 ready1 = False
                 m0 = (0.0, 0.0, 0.0, 0.0, 0.0, 0.0)
