@@ -762,8 +762,9 @@ def _rigid(fx, fy, nd, qx, qy):
 
 
 @numba.njit(cache=True, error_model="numpy", fastmath=_FAST)
-def _block_apply(CR, CI, OM, DN, j0, jo, nb, Q, method, out, i0, fx, fy, gx, gy):
-    """f at points i0..i0+nb from the coefficient columns j0.. (OM: jo..); fx.. are (B,) scratch."""
+def _block_apply(CR, CI, OM, DN, j0, jo, nb, Q, method, out, i0, fx, fy, gx, gy, real_only=False):
+    """f at points i0..i0+nb from the coefficient columns j0.. (OM: jo..); fx.. are (B,) scratch.
+    ``real_only``: the coefficients are real (affine without a similarity fallback), CI is not read."""
     K = CR.shape[0]
     for b in range(nb):
         fx[b] = 0.0
@@ -775,14 +776,23 @@ def _block_apply(CR, CI, OM, DN, j0, jo, nb, Q, method, out, i0, fx, fy, gx, gy)
     # point in a random direction when all targets coincide)
     rx = Q[0, 0] if method == 2 else 0.0
     ry = Q[0, 1] if method == 2 else 0.0
-    for k in range(K):
-        qx = Q[k, 0] - rx
-        qy = Q[k, 1] - ry
-        for b in range(nb):
-            cr = CR[k, j0 + b]
-            ci = CI[k, j0 + b]
-            fx[b] += qx * cr - qy * ci
-            fy[b] += qx * ci + qy * cr
+    if real_only:
+        for k in range(K):
+            qx = Q[k, 0]
+            qy = Q[k, 1]
+            for b in range(nb):
+                cr = CR[k, j0 + b]
+                fx[b] += qx * cr
+                fy[b] += qy * cr
+    else:
+        for k in range(K):
+            qx = Q[k, 0] - rx
+            qy = Q[k, 1] - ry
+            for b in range(nb):
+                cr = CR[k, j0 + b]
+                ci = CI[k, j0 + b]
+                fx[b] += qx * cr - qy * ci
+                fy[b] += qx * ci + qy * cr
     if method == 2:
         for k in range(K):
             qx = Q[k, 0]
@@ -1032,7 +1042,7 @@ def _precompute_kernel(V, P, n_pts, method, alpha, nchunks, CR, CI, OM, DN):
 
 
 @numba.njit(parallel=True, cache=True, error_model="numpy", fastmath=_FAST)
-def _apply_kernel(CR, CI, OM, DN, Q, method, nchunks, out):
+def _apply_kernel(CR, CI, OM, DN, Q, method, real_only, nchunks, out):
     m = CR.shape[1]
     nblocks = (m + _B - 1) // _B
     for c in numba.prange(nchunks):
@@ -1040,7 +1050,7 @@ def _apply_kernel(CR, CI, OM, DN, Q, method, nchunks, out):
         for blk in range(c * nblocks // nchunks, (c + 1) * nblocks // nchunks):
             i0 = np.int64(blk) * _B
             nb = np.int64(min(_B, m - i0))
-            _block_apply(CR, CI, OM, DN, i0, i0, nb, Q, method, out, i0, R[0], R[1], R[2], R[3])
+            _block_apply(CR, CI, OM, DN, i0, i0, nb, Q, method, out, i0, R[0], R[1], R[2], R[3], real_only)
 
 
 class MLSCoefficients:
@@ -1067,6 +1077,8 @@ class MLSCoefficients:
         Complex coefficient per control point (``K = n + 2k``: the point handles, then
         the ends of each segment) and evaluation point: ``f = sum_k coef_k q_k``
         (complex product) for affine (real coefficients) and similarity, ``vec f`` for rigid.
+        ``imag`` is None for affine when no point needed the similarity fallback (all
+        coefficients real).
     omega : (K, m) float64 ndarray or None
         Centroid weights (rigid only).
     dnorm : (m,) float64 ndarray
@@ -1093,12 +1105,16 @@ class MLSCoefficients:
                                                      self.real, self.imag,
                                                      self.omega if code == 2 else np.empty((K, 1)), self.dnorm))
         self._code = code
+        if code == 0 and self.n_fallback == 0:
+            # affine coefficients are real where the moment matrix is regular: not storing the
+            # zero imaginary parts halves what each update reads
+            self.imag = None
 
     @property
     def nbytes(self) -> int:
         """Memory held by the coefficients."""
-        return self.real.nbytes + self.imag.nbytes + (0 if self.omega is None else self.omega.nbytes) \
-            + self.dnorm.nbytes
+        return self.real.nbytes + (0 if self.imag is None else self.imag.nbytes) \
+            + (0 if self.omega is None else self.omega.nbytes) + self.dnorm.nbytes
 
     def apply(self, q: FloatArray, q_segments: FloatArray | None = None) -> FloatArray:
         """f at the points for target handles ``q`` (and ``q_segments``): (m, 2) float64."""
@@ -1107,5 +1123,7 @@ class MLSCoefficients:
         out = np.empty((m, 2))
         omega = self.omega if self.omega is not None else np.empty((Q.shape[0], 1))
         if m:
-            _apply_kernel(self.real, self.imag, omega, self.dnorm, Q, self._code, _nchunks(m), out)
+            real_only = self.imag is None
+            imag = self.real if real_only else self.imag  # not read
+            _apply_kernel(self.real, imag, omega, self.dnorm, Q, self._code, real_only, _nchunks(m), out)
         return out
