@@ -761,6 +761,18 @@ def _rigid(fx, fy, nd, qx, qy):
     return qx, qy
 
 
+@numba.njit(cache=True, error_model="numpy", fastmath=_FAST, inline="always")
+def _weighted_sum(C, c0, nb, Q, sx, sy):
+    """s[b] += sum_k C[k, c0 + b] q_k for b < nb: real coefficients times the targets."""
+    for k in range(C.shape[0]):
+        qx = Q[k, 0]
+        qy = Q[k, 1]
+        for b in range(nb):
+            w = C[k, c0 + b]
+            sx[b] += w * qx
+            sy[b] += w * qy
+
+
 @numba.njit(cache=True, error_model="numpy", fastmath=_FAST)
 def _block_apply(CR, CI, OM, DN, j0, jo, nb, Q, method, out, i0, fx, fy, gx, gy, real_only=False):
     """f at points i0..i0+nb from the coefficient columns j0.. (OM: jo..); fx.. are (B,) scratch.
@@ -777,13 +789,7 @@ def _block_apply(CR, CI, OM, DN, j0, jo, nb, Q, method, out, i0, fx, fy, gx, gy,
     rx = Q[0, 0] if method == 2 else 0.0
     ry = Q[0, 1] if method == 2 else 0.0
     if real_only:
-        for k in range(K):
-            qx = Q[k, 0]
-            qy = Q[k, 1]
-            for b in range(nb):
-                cr = CR[k, j0 + b]
-                fx[b] += qx * cr
-                fy[b] += qy * cr
+        _weighted_sum(CR, j0, nb, Q, fx, fy)
     else:
         for k in range(K):
             qx = Q[k, 0] - rx
@@ -794,13 +800,7 @@ def _block_apply(CR, CI, OM, DN, j0, jo, nb, Q, method, out, i0, fx, fy, gx, gy,
                 fx[b] += qx * cr - qy * ci
                 fy[b] += qx * ci + qy * cr
     if method == 2:
-        for k in range(K):
-            qx = Q[k, 0]
-            qy = Q[k, 1]
-            for b in range(nb):
-                w = OM[k, jo + b]
-                gx[b] += w * qx
-                gy[b] += w * qy
+        _weighted_sum(OM, jo, nb, Q, gx, gy)
         for b in range(nb):
             out[i0 + b, 0], out[i0 + b, 1] = _rigid(fx[b], fy[b], DN[j0 + b], gx[b], gy[b])
     else:
