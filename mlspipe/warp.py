@@ -376,19 +376,33 @@ def _affine(bx1, by1, bdx, bdy, bsg, cx1, cy1, cdx, cdy, csg, area2, sxa, sya, s
 
 
 @numba.njit(cache=True, error_model="numpy", inline="always")
-def _span(py_i, lo, hi, rx, ry, mxx, myx, tri_flipped, map_x, map_y, count, flipped):
-    """Pixels lo..hi of row py_i, covered by one triangle: the first triangle at a pixel sets
-    its source position, a later one only replaces a flipped one by an unflipped one; every
-    triangle counts (saturating at 65535)."""
+def _split_span(py_i, lo, split, hi, ra, rb, ax, ay, sa, sb, bx, by, tri_flipped, map_x, map_y, count, flipped):
+    """Pixels lo..hi of row py_i, covered by two triangles of one orientation side by side:
+    lo..split-1 take the map (ra + ax px, rb + ay px), split..hi (sa + bx px, sb + by px).
+    The first triangle at a pixel sets its source position, a later one only replaces a
+    flipped one by an unflipped one; every triangle counts (saturating at 65535). One loop
+    with a select, not two short ones: their exits are what a row costs."""
     for px_i in range(lo, hi + 1):
         c = count[py_i, px_i]
         if c == 0 or (flipped[py_i, px_i] and not tri_flipped):
             px = float(px_i)
-            map_x[py_i, px_i] = rx + mxx * px
-            map_y[py_i, px_i] = ry + myx * px
+            left = px_i < split
+            r0 = ra if left else sa
+            r1 = rb if left else sb
+            m0 = ax if left else bx
+            m1 = ay if left else by
+            map_x[py_i, px_i] = r0 + m0 * px
+            map_y[py_i, px_i] = r1 + m1 * px
             flipped[py_i, px_i] = tri_flipped
         if c < 65535:
             count[py_i, px_i] = c + 1
+
+
+@numba.njit(cache=True, error_model="numpy", inline="always")
+def _span(py_i, lo, hi, rx, ry, mxx, myx, tri_flipped, map_x, map_y, count, flipped):
+    """Pixels lo..hi of row py_i, covered by one triangle (:func:`_split_span` with one map;
+    the selects cost nothing measurable)."""
+    _split_span(py_i, lo, hi + 1, hi, rx, ry, mxx, myx, rx, ry, mxx, myx, tri_flipped, map_x, map_y, count, flipped)
 
 
 @numba.njit(inline="always", cache=True)
@@ -430,27 +444,6 @@ def _convex(FXf, FYf, n00, n10, n11, n01):
     c1 = ux * (FYf[n00] - ya) - uy * (FXf[n00] - xa)
     c2 = ux * (FYf[n11] - ya) - uy * (FXf[n11] - xa)
     return c1 * c2 < 0.0
-
-
-@numba.njit(inline="always", cache=True)
-def _split_span(py_i, lo, split, hi, ra, rb, ax, ay, sa, sb, bx, by, tri_flipped, map_x, map_y, count, flipped):
-    """:func:`_span` for two triangles of one orientation side by side on a row: pixels
-    lo..split-1 take the map (ra + ax px, rb + ay px), split..hi (sa + bx px, sb + by px).
-    One loop with a select instead of two short ones (their exits are what a row costs)."""
-    for px_i in range(lo, hi + 1):
-        c = count[py_i, px_i]
-        if c == 0 or (flipped[py_i, px_i] and not tri_flipped):
-            px = float(px_i)
-            left = px_i < split
-            r0 = ra if left else sa
-            r1 = rb if left else sb
-            m0 = ax if left else bx
-            m1 = ay if left else by
-            map_x[py_i, px_i] = r0 + m0 * px
-            map_y[py_i, px_i] = r1 + m1 * px
-            flipped[py_i, px_i] = tri_flipped
-        if c < 65535:
-            count[py_i, px_i] = c + 1
 
 
 @numba.njit(cache=True, error_model="numpy")
