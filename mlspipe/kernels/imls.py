@@ -429,6 +429,13 @@ def _weighted_pair(x, y, z, px, py, pz, nx, ny, nz, cut2, e):
 
 
 @numba.njit(inline="always", fastmath=True, cache=True)
+def _add_moments(s, w, wg, nx, ny, nz, tx, ty, tz):
+    """The eight sums both steps share, (sum w, sum w g, sum w n, sum w t), plus one sample's terms."""
+    return (s[0] + w, s[1] + wg, s[2] + w * nx, s[3] + w * ny, s[4] + w * nz, s[5] + w * tx, s[6] + w * ty,
+            s[7] + w * tz)
+
+
+@numba.njit(inline="always", fastmath=True, cache=True)
 def _imls_sums(x, y, z, m, lpx, lpy, lpz, lnx, lny, lnz, cut2):
     """The IMLS step's Gaussian-weighted sums over the local list, in units of sigma, with
     t = x - p_j and h = n_j . t - c: sum w, w h, w n, w t and w h t, returned as float64
@@ -442,33 +449,20 @@ def _imls_sums(x, y, z, m, lpx, lpy, lpz, lnx, lny, lnz, cut2):
     the surface) that difference cancelled, and one step from 2.5 sigma off was 1e-5 sigma
     off the double-precision one; centred on c, only the spread of g around it is summed."""
     c = lnx[0] * (x - lpx[0]) + lny[0] * (y - lpy[0]) + lnz[0] * (z - lpz[0])
-    s0 = _F0
-    sh = _F0
-    snx = _F0
-    sny = _F0
-    snz = _F0
-    stx = _F0
-    sty = _F0
-    stz = _F0
+    s = (_F0, _F0, _F0, _F0, _F0, _F0, _F0, _F0)
     shx = _F0
     shy = _F0
     shz = _F0
     for j in range(m):
         tx, ty, tz, r2, w, wg = _weighted_pair(x, y, z, lpx[j], lpy[j], lpz[j], lnx[j], lny[j], lnz[j], cut2, _EXP32)
         wh = wg - w * c
-        s0 += w
-        sh += wh
-        snx += w * lnx[j]
-        sny += w * lny[j]
-        snz += w * lnz[j]
-        stx += w * tx
-        sty += w * ty
-        stz += w * tz
+        s = _add_moments(s, w, wh, lnx[j], lny[j], lnz[j], tx, ty, tz)
         shx += wh * tx
         shy += wh * ty
         shz += wh * tz
     f = np.float64  # numba's float() of a float32 stays float32
-    return f(c), f(s0), f(sh), f(snx), f(sny), f(snz), f(stx), f(sty), f(stz), f(shx), f(shy), f(shz)
+    return (f(c), f(s[0]), f(s[1]), f(s[2]), f(s[3]), f(s[4]), f(s[5]), f(s[6]), f(s[7]), f(shx), f(shy),
+            f(shz))
 
 
 @numba.njit(inline="always", fastmath=True, cache=True)
@@ -477,14 +471,7 @@ def _sphere_sums(x, y, z, m, lpx, lpy, lpz, lnx, lny, lnz, cut2):
     in double precision from the same float32 offsets: the sphere fit needs the weighted
     variance of the positions, pp - |b|^2, which cancels in single precision when the
     samples in reach are bunched far from x (0.1-0.7 sigma errors, found in review)."""
-    s0 = 0.0
-    sg = 0.0
-    snx = 0.0
-    sny = 0.0
-    snz = 0.0
-    stx = 0.0
-    sty = 0.0
-    stz = 0.0
+    s = (0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0)
     srr = 0.0
     for j in range(m):
         nx = np.float64(lnx[j])
@@ -494,16 +481,9 @@ def _sphere_sums(x, y, z, m, lpx, lpy, lpz, lnx, lny, lnz, cut2):
         py = np.float64(lpy[j])
         pz = np.float64(lpz[j])
         tx, ty, tz, r2, w, wg = _weighted_pair(x, y, z, px, py, pz, nx, ny, nz, cut2, _EXP64)
-        s0 += w
-        sg += wg
-        snx += w * nx
-        sny += w * ny
-        snz += w * nz
-        stx += w * tx
-        sty += w * ty
-        stz += w * tz
+        s = _add_moments(s, w, wg, nx, ny, nz, tx, ty, tz)
         srr += w * r2
-    return s0, sg, snx, sny, snz, stx, sty, stz, srr
+    return s[0], s[1], s[2], s[3], s[4], s[5], s[6], s[7], srr
 
 
 @numba.njit(inline="always", cache=True)
