@@ -58,6 +58,13 @@ BORDERS = ("constant", "replicate", "reflect", "reflect101", "wrap")
 #: too ill-conditioned for float64 (the affine identity on a precomputed grid up to 2e-5 px
 #: off at alpha 6, 1 px at 10), and the weights under/overflow soon after.
 MAX_ALPHA = 5.0
+#: Affine handles count as collinear when the smaller singular value of the centred control
+#: points is at most this fraction of the larger (a spread off their best line of 1e-5 of
+#: their extent). Below it the moment matrices' condition exceeds 1e10 and float64 keeps
+#: too few digits of the map: against exact rational arithmetic, 4 handles 7e-6 off a line
+#: gave errors up to 1.1e-5 of |f| (27 px, alpha 5), 7e-7 off up to 5e-5 (860 px), and at
+#: 7e-8 (accepted with the bound of 1e-9 used before) most points fell back to similarity.
+COLLINEAR = 1e-5
 #: Largest precomputation ImageWarper keeps with precompute='auto' (bytes).
 PRECOMPUTE_BYTES = 32 * 2**20
 #: OpenCV's remap needs image sides below this.
@@ -173,9 +180,11 @@ def check_handles(source: ArrayLike | None, target: ArrayLike | None = None, *,
         if distinct < 3:
             raise ValueError(f"source: affine MLS needs at least 3 handles not on one line, got {distinct} distinct "
                              f"control point(s)")
-        if sv[1] <= 1e-9 * max(sv[0], 1e-300) or sv[1] <= 1e-12 * scale:
-            raise ValueError(f"source: the {distinct} handles are collinear; affine MLS needs at least 3 handles "
-                             f"not on one line (use similarity or rigid, or add a handle off the line)")
+        if sv[1] <= COLLINEAR * max(sv[0], 1e-300) or sv[1] <= 1e-12 * scale:
+            raise ValueError(f"source: the {distinct} handles are collinear (their spread off the best line is "
+                             f"{sv[1] / max(sv[0], 1e-300):.1e} of their extent, at most {COLLINEAR:g}); affine MLS "
+                             f"needs at least 3 handles not on one line (use similarity or rigid, or move a handle "
+                             f"off the line)")
     elif distinct < 2:
         raise ValueError(f"source: {method} MLS needs at least 2 distinct handles, got {distinct}")
     return p, q, s, t
