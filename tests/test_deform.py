@@ -355,28 +355,6 @@ def test_bad_handles(source, method, match):
         check_handles(source, method=method)
 
 
-def exact_affine(v, p, q, alpha):
-    """Affine MLS in exact rational arithmetic (integer alpha): the truth for ill-conditioned handles."""
-    from fractions import Fraction as Fr
-    P = [(Fr(x), Fr(y)) for x, y in p]
-    Q = [(Fr(x), Fr(y)) for x, y in q]
-    out = []
-    for x, y in v:
-        x, y = Fr(x), Fr(y)
-        w = [1 / ((a - x) ** 2 + (b - y) ** 2) ** alpha for a, b in P]
-        ws = sum(w)
-        ps = [sum(wi * c[k] for wi, c in zip(w, P)) / ws for k in (0, 1)]
-        qs = [sum(wi * c[k] for wi, c in zip(w, Q)) / ws for k in (0, 1)]
-        M = [[sum(wi * (c[r] - ps[r]) * (c[s] - ps[s]) for wi, c in zip(w, P)) for s in (0, 1)] for r in (0, 1)]
-        B = [[sum(wi * (c[r] - ps[r]) * (e[s] - qs[s]) for wi, c, e in zip(w, P, Q)) for s in (0, 1)]
-             for r in (0, 1)]
-        det = M[0][0] * M[1][1] - M[0][1] ** 2
-        d = (x - ps[0], y - ps[1])
-        e = ((d[0] * M[1][1] - d[1] * M[0][1]) / det, (-d[0] * M[0][1] + d[1] * M[0][0]) / det)
-        out.append([float(e[0] * B[0][s] + e[1] * B[1][s] + qs[s]) for s in (0, 1)])
-    return np.array(out)
-
-
 @pytest.mark.parametrize("alpha", [1, 2, 5])
 def test_nearly_collinear_affine_handles(alpha):
     """Handles 0.01 px off a 316 px line (spread 7e-5 of the extent) are accepted, and both paths
@@ -390,7 +368,7 @@ def test_nearly_collinear_affine_handles(alpha):
     p = line + 0.01 * zigzag
     q = p + rng.normal(0, 20, p.shape)
     v = rng.uniform(0, 512, (30, 2))
-    truth = exact_affine(v, p, q, alpha)
+    truth = np.array([exact_map(x, p, q, "affine", alpha) for x in v])
     tol = 1e-6 * np.abs(truth).max()
     np.testing.assert_allclose(mls_transform(v, p, q, method="affine", alpha=alpha), truth, rtol=0, atol=tol)
     np.testing.assert_allclose(MLSDeformation(p, v, method="affine", alpha=alpha)(q), truth, rtol=0, atol=tol)
