@@ -167,6 +167,14 @@ def main() -> None:
                 ms = timed(lambda: warper.warp(img, q), repeat * (15 if step > 1 else 1))
                 how = f"precomputed in {pre_ms:.0f} ms" if warper.precomputed else "not precomputed"
                 add(f"mlspipe {method} exact, ImageWarper grid {step}: update + remap ({how})", n, ms)
+        if n == 512:
+            # an image with alpha (a transparent quarter): interpolated premultiplied, which
+            # costs two passes over the image around the float32 remap
+            rgba = np.dstack([img, np.full(shape, 255, np.uint8)])
+            rgba[: n // 2, : n // 2, 3] = 0
+            warper = ImageWarper(shape, p, method="rigid", grid=5)
+            add("mlspipe rigid exact, ImageWarper grid 5, RGBA image: update + remap", n,
+                timed(lambda: warper.warp(rgba, q), repeat * 15))
         for name, size, ms, _, _ in rows:
             if size == n:
                 rows[rows.index((name, size, ms, None, None))] = (name, size, ms, ref_ms[0], tps_ms[0])

@@ -1049,6 +1049,61 @@ def _staging(scratch: dict | None, key: str, shape: tuple, dtype) -> np.ndarray:
     return buf
 
 
+@numba.njit(parallel=True, cache=True)
+def _premultiply_kernel(src, top, out):
+    """(H, W, C) image, C in 1, 3, 4, to float32 (H, W, 4) with its colour times alpha / top:
+    one pass instead of numpy's astype, divide and multiply (and the alpha channel added
+    for C < 4, opaque). Rounds as numpy does in float32: c * (alpha / top)."""
+    H, W, C = src.shape
+    t = np.float32(top)
+    for r in numba.prange(H):
+        for c in range(W):
+            a = np.float32(src[r, c, 3]) if C == 4 else t
+            s = a / t
+            for k in range(3):
+                out[r, c, k] = np.float32(src[r, c, k if C > 1 else 0]) * s
+            out[r, c, 3] = a
+
+
+@numba.njit(cache=True, inline="always")
+def _store(x, integer, t, big):
+    """One output channel value: integer dtypes rounded half to even and clipped to [0, t];
+    float32 freed of NaN and infinities as by np.nan_to_num."""
+    if integer:
+        return min(max(np.rint(x), np.float32(0.0)), t)
+    if x != x:
+        return np.float32(0.0)
+    return min(max(x, -big), big)
+
+
+@numba.njit(parallel=True, cache=True)
+def _unpremultiply_kernel(res, top, covered, use_mask, colour, integer, out):
+    """cv2.remap's premultiplied float32 (H, W, 4) result back to straight alpha in ``out``
+    (the image's dtype): alpha clipped to [0, top], colour times top / alpha (0 where alpha
+    is 0), ``colour`` where ``covered`` is False (with ``use_mask``), then :func:`_store`.
+    The float32 arithmetic of the numpy expressions it replaces, in one pass."""
+    H, W = res.shape[:2]
+    t = np.float32(top)
+    big = np.float32(3.4028234663852886e38)
+    zero = np.float32(0.0)
+    for r in numba.prange(H):
+        for c in range(W):
+            a = res[r, c, 3]
+            a = zero if a < zero else (t if a > t else a)  # np.clip: NaN stays NaN
+            s = t / a if a > zero else zero
+            # where a is 0 the colour is 0 (or NaN from a non-finite source, which _store makes
+            # 0 as well: only float32 images have such values)
+            out[r, c, 0] = _store(res[r, c, 0] * s, integer, t, big)
+            out[r, c, 1] = _store(res[r, c, 1] * s, integer, t, big)
+            out[r, c, 2] = _store(res[r, c, 2] * s, integer, t, big)
+            out[r, c, 3] = _store(a, integer, t, big)
+        if use_mask:
+            for c in range(W):
+                if not covered[r, c]:
+                    for k in range(4):
+                        out[r, c, k] = _store(colour[k], integer, t, big)
+
+
 def _remap(image, bmap, *, interpolation, border, fill, scratch):
     cv2 = require("cv2", "MLS image warping")
     image = np.asarray(image)
@@ -1067,9 +1122,8 @@ def _remap(image, bmap, *, interpolation, border, fill, scratch):
     top = 1.0 if img.dtype == np.float32 else float(np.iinfo(img.dtype).max)
     colour = parse_fill(fill, channels)  # 8-bit units, None = transparent
     if channels != 4 and (colour is None or len(colour) == 4):
-        # a transparent (or translucent) outside on an image without alpha: add an opaque alpha
-        base = img if channels == 3 else np.repeat(img, 3, axis=2)
-        img = np.concatenate([base, np.full(img.shape[:2] + (1,), top, img.dtype)], axis=2)
+        # a transparent (or translucent) outside on an image without alpha: an opaque alpha is
+        # added (by the premultiplication below)
         channels = 4
         squeeze = False
     if colour is None:
@@ -1081,20 +1135,17 @@ def _remap(image, bmap, *, interpolation, border, fill, scratch):
     # position all weight is on that pixel); other borders need the explicit pass.
     covered = None if bmode == cv2.BORDER_CONSTANT else bmap.count > 0
     if channels == 4:
-        # premultiplied alpha: interpolate colour * alpha, then divide
-        f = img.astype(np.float32)
-        a = f[..., 3:4] / top
-        f[..., :3] *= a
+        # premultiplied alpha: interpolate colour * alpha, then divide (two numba passes around
+        # the float32 remap; numpy's seven passes took 16 ms at 512², the remap 0.25 ms)
+        f = _staging(scratch, "premultiplied", img.shape[:2] + (4,), np.float32)
+        _premultiply_kernel(img, top, f)
         fill_pm = tuple(colour[i] * colour[3] / top for i in range(3)) + (colour[3],)
-        out = cv2.remap(f, mx, my, flag, borderMode=bmode, borderValue=fill_pm)
-        alpha = np.clip(out[..., 3:4], 0, top)
-        safe = np.where(alpha > 0, alpha, 1.0)
-        out[..., :3] = np.where(alpha > 0, out[..., :3] * (top / safe), 0.0)
-        out[..., 3:4] = alpha
-        if covered is not None:
-            out[~covered] = colour
-        if img.dtype != np.float32:
-            out = np.clip(np.rint(out), 0, top).astype(img.dtype)
+        res = cv2.remap(f, mx, my, flag, dst=_staging(scratch, "remapped", mx.shape + (4,), np.float32),
+                        borderMode=bmode, borderValue=fill_pm)
+        out = np.empty(mx.shape + (4,), img.dtype)
+        mask = covered if covered is not None else np.ones((1, 1), np.bool_)
+        _unpremultiply_kernel(res, top, mask, covered is not None, np.asarray(colour, np.float32),
+                              img.dtype != np.float32, out)
     else:
         src = img[..., 0] if channels == 1 else img
         border_value = tuple(colour) + (0,) * (4 - len(colour))

@@ -374,6 +374,57 @@ def test_alpha_is_interpolated_premultiplied():
     assert (out[seen, 0] >= 254).all() and (out[seen, 1:3] <= 1).all()  # no dark fringe
 
 
+def _premultiplied_remap_reference(img, bmap, interpolation, border, colour):
+    """Straight numpy: colour * alpha / top in float32, cv2.remap, divide by the interpolated
+    alpha, fill the uncovered pixels (border modes other than constant), round (the code
+    that mlspipe ran before its two fused passes). ``colour`` in the image's range."""
+    flags = {"nearest": cv2.INTER_NEAREST, "linear": cv2.INTER_LINEAR, "cubic": cv2.INTER_CUBIC}
+    modes = {"constant": cv2.BORDER_CONSTANT, "replicate": cv2.BORDER_REPLICATE}
+    top = 1.0 if img.dtype == np.float32 else float(np.iinfo(img.dtype).max)
+    if img.ndim == 2:
+        img = img[..., None]
+    if img.shape[2] != 4:
+        base = img if img.shape[2] == 3 else np.repeat(img, 3, axis=2)
+        img = np.concatenate([base, np.full(img.shape[:2] + (1,), top, img.dtype)], axis=2)
+    f = img.astype(np.float32)
+    f[..., :3] *= f[..., 3:4] / top
+    fill_pm = tuple(colour[i] * colour[3] / top for i in range(3)) + (colour[3],)
+    out = cv2.remap(f, bmap.map_x, bmap.map_y, flags[interpolation], borderMode=modes[border], borderValue=fill_pm)
+    alpha = np.clip(out[..., 3:4], 0, top)
+    out[..., :3] = np.where(alpha > 0, out[..., :3] * (top / np.where(alpha > 0, alpha, 1.0)), 0.0)
+    out[..., 3:4] = alpha
+    if border != "constant":
+        out[~bmap.covered] = colour
+    if img.dtype != np.float32:
+        return np.clip(np.rint(out), 0, top).astype(img.dtype)
+    return np.nan_to_num(out)
+
+
+@pytest.mark.parametrize("dtype", [np.uint8, np.uint16, np.float32])
+def test_alpha_remap_equals_the_numpy_premultiplication(handles16, dtype):
+    """The fused premultiply / divide passes give the pixels of the plain numpy expressions,
+    bit for bit: RGBA with random alpha (a quarter fully transparent), and 3- and 1-channel
+    images given a transparent or translucent fill; every interpolation and two border modes."""
+    p, q = handles16
+    rng = np.random.default_rng(11)
+    h, w = 90, 120
+    top = 1.0 if dtype == np.float32 else float(np.iinfo(dtype).max)
+    rgba = rng.uniform(0, top, (h, w, 4))
+    rgba[..., 3] *= rng.uniform(0, 1, (h, w)) > 0.25
+    rgba = rgba.astype(dtype) if dtype == np.float32 else np.rint(rgba).astype(dtype)
+    bmap = ImageWarper((h, w), p * 0.2, method="rigid", grid=3).map(q * 0.2 + [15.0, 0.0])
+    assert 0.5 < bmap.covered.mean() < 1.0  # a band is uncovered
+    for img, fill, colour in ((rgba, None, (0, 0, 0, 0)), (rgba, "#ff800080", (255, 128, 0, 128)),
+                              (rgba[..., :3], "transparent", (0, 0, 0, 0)), (rgba[..., 0], "10,20,30,40", (10, 20, 30, 40))):
+        colour = tuple(c * top / 255.0 for c in colour)
+        for interpolation in ("nearest", "linear", "cubic"):
+            for border in ("constant", "replicate"):
+                got = remap(img, bmap, interpolation=interpolation, border=border, fill=fill)
+                ref = _premultiplied_remap_reference(img, bmap, interpolation, border, colour)
+                assert got.dtype == ref.dtype and got.shape == ref.shape
+                np.testing.assert_array_equal(got, ref, err_msg=f"{img.shape} {fill} {interpolation} {border}")
+
+
 def test_fills_borders_and_interpolations(image, handles16):
     p, q = handles16
     q = q + [60.0, 0.0]  # uncovers a band on the left
