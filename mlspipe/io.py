@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import contextlib
 import csv
+import json
 import logging
 import math
 import os
@@ -657,13 +658,31 @@ class Handles(NamedTuple):
     target_segments: FloatArray
 
 
+def _first_non_number(value):
+    """The first element of nested lists that is not a JSON number (true and false are not
+    numbers, nor are strings, which numpy would convert), or None."""
+    stack = [value]
+    while stack:
+        v = stack.pop()
+        if isinstance(v, list):
+            stack.extend(reversed(v))
+        elif isinstance(v, bool) or not isinstance(v, (int, float)):
+            return v
+    return None
+
+
 def _json_array(path: Path, value, where: str, shape_tail: tuple[int, ...]) -> np.ndarray:
     want = "[[x, y], ...]" if shape_tail == (2,) else "[[[ax, ay], [bx, by]], ...]"
     if not isinstance(value, list):
         raise InputError(path, f"{where} must be a list {want}, got {type(value).__name__}")
+    bad = _first_non_number(value)
+    if bad is not None:
+        raise InputError(path, f"{where} must be a list {want} of numbers; found {json.dumps(bad)[:40]}")
     try:
         arr = np.asarray(value, dtype=np.float64)
-    except (ValueError, TypeError):
+    except OverflowError:
+        raise InputError(path, f"{where} holds an integer too large for a float") from None
+    except (ValueError, TypeError):  # ragged lists
         raise InputError(path, f"{where} must be a list {want} of numbers") from None
     if arr.size == 0:
         return np.zeros((0,) + shape_tail)
@@ -687,13 +706,12 @@ def read_handles(path: PathType) -> Handles:
     Raises
     ------
     InputError
-        Missing file, invalid JSON, unknown keys, wrong shapes, non-finite numbers,
+        Missing file, invalid JSON, unknown keys, wrong shapes, coordinates that are not
+        numbers (strings, true, false), non-finite or too large numbers,
         mismatched source/target counts, duplicate source handles or segments,
         zero-length segments, a description or comment that is not a string, or no
         handle at all.
     """
-    import json
-
     path = Path(path)
     _check_exists(path)
     try:
@@ -740,8 +758,6 @@ def read_handles(path: PathType) -> Handles:
 
 def write_handles(path: PathType, handles: Handles, *, description: str | None = None) -> None:
     """Write handles as JSON (the format :func:`read_handles` reads), atomically."""
-    import json
-
     p, q, s, t = (np.asarray(a, np.float64) for a in handles)
     data: dict = {}
     if description:

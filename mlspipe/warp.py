@@ -67,11 +67,25 @@ MAX_ALPHA = 5.0
 COLLINEAR = 1e-5
 #: Largest precomputation ImageWarper keeps with precompute='auto' (bytes).
 PRECOMPUTE_BYTES = 32 * 2**20
+#: Handles, targets and evaluation points must lie within this many pixels of the origin.
+#: Far beyond it every weight of a point underflows (at 1e40 px with alpha 5, 1e160 px with
+#: alpha 1) and the map is 0/0; within it the weights stay above 1e-85 and the sums finite.
+MAX_COORD = 1e8
 #: OpenCV's remap needs image sides below this.
 _MAX_SIDE = 32767
 
 
 # --- validation ---------------------------------------------------------------------------
+
+
+def _in_reach(arr: FloatArray, name: str) -> FloatArray:
+    """``arr`` (finite) if all its coordinates are within ``MAX_COORD``, else ValueError."""
+    if arr.size and np.abs(arr).max() > MAX_COORD:
+        flat = arr.reshape(len(arr), -1)
+        bad = int(np.flatnonzero((np.abs(flat) > MAX_COORD).any(axis=1))[0])
+        raise ValueError(f"{name} must lie within {MAX_COORD:g} px of the origin (the MLS weights underflow "
+                         f"farther out); row {bad} is {arr[bad].tolist()}")
+    return arr
 
 
 def _as_segments(value, name: str) -> FloatArray:
@@ -83,7 +97,7 @@ def _as_segments(value, name: str) -> FloatArray:
     if not np.isfinite(arr).all():
         bad = int(np.flatnonzero(~np.isfinite(arr).reshape(len(arr), -1).all(axis=1))[0])
         raise ValueError(f"{name} must be finite; segment {bad} is {arr[bad].tolist()}")
-    return np.ascontiguousarray(arr)
+    return _in_reach(np.ascontiguousarray(arr), name)
 
 
 def _as_handles(value, name: str) -> FloatArray:
@@ -92,7 +106,7 @@ def _as_handles(value, name: str) -> FloatArray:
     arr = np.asarray(value, dtype=np.float64)
     if arr.size == 0:
         return np.zeros((0, 2))
-    return as_points(arr, name, dims=(2,))
+    return _in_reach(as_points(arr, name, dims=(2,)), name)
 
 
 def _first_duplicate(rows: np.ndarray) -> tuple[int, int] | None:
@@ -130,7 +144,8 @@ def check_handles(source: ArrayLike | None, target: ArrayLike | None = None, *,
     Raises
     ------
     ValueError
-        Wrong shapes, non-finite values, mismatched counts, duplicate source handles, a
+        Wrong shapes, non-finite values, coordinates farther than ``MAX_COORD`` (1e8 px)
+        from the origin, mismatched counts, duplicate source handles, a
         point handle on a segment handle, a zero-length segment, too few handles (similarity
         and rigid need 2 distinct control points, affine 3 not on one line) or collinear
         handles for affine. The message names the argument.
@@ -250,7 +265,8 @@ class MLSDeformation:
         self.segments = s
         self.method = method
         self.alpha = _check_alpha(alpha)
-        self.points = as_points(points, "points", dims=(2,), min_rows=0) if np.size(points) else np.zeros((0, 2))
+        self.points = (_in_reach(as_points(points, "points", dims=(2,), min_rows=0), "points") if np.size(points)
+                       else np.zeros((0, 2)))
         self._coef = _deform.MLSCoefficients(self.points, p, method=method, alpha=self.alpha,
                                              p_segments=s if len(s) else None)
 
@@ -279,7 +295,7 @@ def mls_transform(points: ArrayLike, source: ArrayLike | None, target: ArrayLike
     """
     p, q, s, t = check_handles(source, target if target is not None else source, segments=segments,
                                target_segments=target_segments, method=method)
-    v = as_points(points, "points", dims=(2,), min_rows=0)
+    v = _in_reach(as_points(points, "points", dims=(2,), min_rows=0), "points")
     q = p if q is None else q
     return _deform.deform(v, p, q, method=method, alpha=_check_alpha(alpha),
                           p_segments=s if len(s) else None, q_segments=t if len(s) else None)

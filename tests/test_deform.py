@@ -220,6 +220,32 @@ def test_never_nan_near_handles(rng, handles):
             np.testing.assert_allclose(near, q, atol=1e-6)
 
 
+def test_far_handles_and_points_stay_finite_or_are_refused():
+    """Handles, targets and points anywhere within MAX_COORD (1e8 px) give finite maps for
+    every method and alpha up to 5 (the weights stay above 1e-85); beyond it they are refused,
+    naming the argument (at 1e160 px with alpha 1 every weight underflowed and the map came
+    out NaN, found in review)."""
+    from mlspipe.warp import MAX_COORD
+
+    B = MAX_COORD
+    p = np.array([[B, B], [-B, B], [B, -B], [0.0, 0.5]])
+    q = p[::-1] * [1.0, -1.0]
+    v = np.array([[-B, -B], [0.0, 0.0], [B, B], [B, 0.0], [3.0, 7.0], [-B, B * 0.999]])
+    for method in METHODS:
+        for alpha in (1.0, 5.0):
+            assert np.isfinite(mls_transform(v, p, q, method=method, alpha=alpha)).all(), (method, alpha)
+            assert np.isfinite(MLSDeformation(p, v, method=method, alpha=alpha)(q)).all(), (method, alpha)
+    far = np.array([[1e160, 0.0], [0.0, 1e160], [1e160, 1e160]])
+    with pytest.raises(ValueError, match=r"source must lie within 1e\+08 px of the origin .* row 0"):
+        MLSDeformation(far, v)
+    with pytest.raises(ValueError, match=r"target must lie within"):
+        MLSDeformation(p, v)(q * 2)
+    with pytest.raises(ValueError, match=r"points must lie within .* row 1"):
+        mls_transform([[0.0, 0.0], [2e8, 0.0]], p, q)
+    with pytest.raises(ValueError, match=r"segments must lie within"):
+        check_handles(None, segments=[[[0.0, 0.0], [0.0, 1e9]]])
+
+
 # --- line segments -----------------------------------------------------------------------
 
 

@@ -13,7 +13,8 @@ import pytest
 from mlspipe.images import GINGER_JOINTS, checker, gingerbread
 from mlspipe.io import InputError, read_handles, read_image, write_image
 from mlspipe.kernels.deform import deform
-from mlspipe.warp import BackwardMap, ImageWarper, covering_map, exact_inverse, mls_transform, remap, warp_image
+from mlspipe.warp import (BackwardMap, ImageWarper, check_handles, covering_map, exact_inverse, mls_transform, remap,
+                          warp_image)
 
 from conftest import REPO, run_cli
 
@@ -507,6 +508,8 @@ def test_handle_files_of_the_repository():
     for path in sorted((REPO / "data" / "handles").glob("*.json")):
         h = read_handles(path)
         assert len(h.source) + len(h.segments) >= 2, path
+        for method in ("affine", "similarity", "rigid"):  # the pipeline warps every set with each
+            check_handles(h.source, h.target, segments=h.segments, target_segments=h.target_segments, method=method)
 
 
 @pytest.mark.parametrize("content, problem", [
@@ -516,6 +519,10 @@ def test_handle_files_of_the_repository():
     ('{"source": [[0, 0, 1]], "target": [[0, 0, 1]]}', "source must be a list [[x, y], ...]"),
     ('{"source": [[0, 0], [0, 0]], "target": [[1, 1], [2, 2]]}', "coincide"),
     ('{"source": [[0, 0], ["a", 0]], "target": [[1, 1], [2, 2]]}', "of numbers"),
+    ('{"source": [[0, 0], ["1", 0]], "target": [[1, 1], [2, 2]]}', 'of numbers; found "1"'),  # numpy takes "1"
+    ('{"source": [[0, 0], [1, 0]], "target": [[1, 1], [true, 2]]}', "of numbers; found true"),
+    ('{"source": [[0, 0], [1, 0]], "target": [[1, 1], [1' + "0" * 400 + ', 2]]}', "integer too large"),
+    ('{"source": [[0, 0], [1e300, 0]], "target": [[1, 1], [2, 2]]}', "within 1e+08 px of the origin"),
     ('{"source": [[0, 0], [1, 0]], "target": [[1, 1], [2, 2]], "handels": 1}', "unknown key(s) 'handels'"),
     ('{"source": [], "target": []}', "has no handles"),
     ('{"source": [], "target": [], "segments": {"source": [[[0, 0], [9, 1]], [[9, 1], [0, 0]]], '
