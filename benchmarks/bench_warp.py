@@ -188,28 +188,29 @@ def main() -> None:
 
     # --- accuracy: grid versus per-pixel ------------------------------------------------------
     print()
-    print("Map error of a grid of step s against per-pixel evaluation, 512², rigid, px:")
-    print("| step | forward f, bilinear: mean | p99 | max | backward exact map: mean | p99 | max |")
-    print("|------|---------------------------|-----|-----|--------------------------|-----|-----|")
+    print("Map error of a grid of step s against per-pixel evaluation, 512², px:")
+    print("| method     | step | forward f, bilinear: mean | p99 | max | backward exact map: mean | p99 | max |")
+    print("|------------|------|---------------------------|-----|-----|--------------------------|-----|-----|")
     n = 512
     p, q = handles(n, np.random.default_rng(SEED + n))
     shape = (n, n)
     yy, xx = np.mgrid[0:n, 0:n]
     pix = np.stack([xx.ravel(), yy.ravel()], 1).astype(np.float64)
-    f_exact = deform(pix, p, q, method="rigid").reshape(n, n, 2)
-    fine = ImageWarper(shape, p, method="rigid", grid=1).map(q)
-    for step in (2, 5, 10, 20):
-        ax = _axis(n, step, 0)
-        nodes = np.stack(np.meshgrid(ax, ax), -1).reshape(-1, 2)
-        f = deform(nodes, p, q, method="rigid").reshape(ax.size, ax.size, 2)
-        fx, fy = upsample(f[..., 0], f[..., 1], shape, step)
-        e_fwd = np.hypot(fx - f_exact[..., 0], fy - f_exact[..., 1]).ravel()
-        coarse = ImageWarper(shape, p, method="rigid", grid=step).map(q)
-        both = fine.regular & coarse.regular
-        e_bwd = np.hypot(coarse.map_x - fine.map_x, coarse.map_y - fine.map_y)[both]
-        print(f"| {step:4d} | {e_fwd.mean():25.3f} | {np.percentile(e_fwd, 99):.2f} | {e_fwd.max():.2f} "
-              f"| {e_bwd.mean():24.3f} | {np.percentile(e_bwd, 99):.2f} | {e_bwd.max():.2f} |")
-    swap = ImageWarper(shape, p, method="rigid", inverse="swap").map(q)
+    for method in ("affine", "similarity", "rigid"):
+        f_exact = deform(pix, p, q, method=method).reshape(n, n, 2)
+        fine = ImageWarper(shape, p, method=method, grid=1).map(q)
+        for step in (2, 5, 10, 20):
+            ax = _axis(n, step, 0)
+            nodes = np.stack(np.meshgrid(ax, ax), -1).reshape(-1, 2)
+            f = deform(nodes, p, q, method=method).reshape(ax.size, ax.size, 2)
+            fx, fy = upsample(f[..., 0], f[..., 1], shape, step)
+            e_fwd = np.hypot(fx - f_exact[..., 0], fy - f_exact[..., 1]).ravel()
+            coarse = ImageWarper(shape, p, method=method, grid=step).map(q)
+            both = fine.regular & coarse.regular
+            e_bwd = np.hypot(coarse.map_x - fine.map_x, coarse.map_y - fine.map_y)[both]
+            print(f"| {method:<10} | {step:4d} | {e_fwd.mean():25.3f} | {np.percentile(e_fwd, 99):.2f} "
+                  f"| {e_fwd.max():.2f} | {e_bwd.mean():24.3f} | {np.percentile(e_bwd, 99):.2f} | {e_bwd.max():.2f} |")
+    swap = ImageWarper(shape, p, method="rigid", inverse="swap").map(q)  # against fine: rigid, the last above
     reg = fine.regular
     d = np.hypot(swap.map_x - fine.map_x, swap.map_y - fine.map_y)[reg]
     print()
