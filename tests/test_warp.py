@@ -656,6 +656,16 @@ def test_exercise_gingerbread(shared_data, tmp_path):
     # the raised hand is now dough where the background was
     (hx, hy) = h.target[list(GINGER_JOINTS).index("right_hand")]
     assert image[int(hy), int(hx)].min() > 240 and warped[int(hy), int(hx)].min() < 240
+    # both Fig. 1 sets in all three methods (as config/exercise.yaml runs them): every joint's
+    # target shows the figure's dough, and each set moves some joint off it onto background
+    for name in ("ginger-raise-arm", "ginger-bend-leg"):
+        h = read_handles(REPO / "data" / "handles" / f"{name}.json")
+        moved = np.flatnonzero(np.hypot(*(h.target - h.source).T) > 5)
+        assert moved.size and any(image[int(y), int(x)].min() > 240 for x, y in h.target[moved]), name
+        for method in ("affine", "similarity", "rigid"):
+            warped = warp_image(image, h.source, h.target, method=method, grid=2)
+            for x, y in h.target:
+                assert warped[int(round(y)), int(round(x))].min() < 240, (name, method, x, y)
 
 
 def test_remap_rejects_bad_images(handles16):
