@@ -658,16 +658,17 @@ class Handles(NamedTuple):
     target_segments: FloatArray
 
 
-def _first_non_number(value):
-    """The first element of nested lists that is not a JSON number (true and false are not
-    numbers, nor are strings, which numpy would convert), or None."""
+def _first_non_number(value) -> tuple | None:
+    """The first element of nested lists that is not a JSON number, as a 1-tuple (it may be
+    null, i.e. None; true and false are not numbers either, nor are strings, which numpy
+    would convert), or None if there is none."""
     stack = [value]
     while stack:
         v = stack.pop()
         if isinstance(v, list):
             stack.extend(reversed(v))
         elif isinstance(v, bool) or not isinstance(v, (int, float)):
-            return v
+            return (v,)
     return None
 
 
@@ -677,7 +678,7 @@ def _json_array(path: Path, value, where: str, shape_tail: tuple[int, ...]) -> n
         raise InputError(path, f"{where} must be a list {want}, got {type(value).__name__}")
     bad = _first_non_number(value)
     if bad is not None:
-        raise InputError(path, f"{where} must be a list {want} of numbers; found {json.dumps(bad)[:40]}")
+        raise InputError(path, f"{where} must be a list {want} of numbers; found {json.dumps(bad[0])[:40]}")
     try:
         arr = np.asarray(value, dtype=np.float64)
     except OverflowError:

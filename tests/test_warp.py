@@ -521,6 +521,7 @@ def test_handle_files_of_the_repository():
     ('{"source": [[0, 0], ["a", 0]], "target": [[1, 1], [2, 2]]}', "of numbers"),
     ('{"source": [[0, 0], ["1", 0]], "target": [[1, 1], [2, 2]]}', 'of numbers; found "1"'),  # numpy takes "1"
     ('{"source": [[0, 0], [1, 0]], "target": [[1, 1], [true, 2]]}', "of numbers; found true"),
+    ('{"source": [[0, 0], [null, 0]], "target": [[1, 1], [2, 2]]}', "of numbers; found null"),  # was "not finite"
     ('{"source": [[0, 0], [1, 0]], "target": [[1, 1], [1' + "0" * 400 + ', 2]]}', "integer too large"),
     ('{"source": [[0, 0], [1e300, 0]], "target": [[1, 1], [2, 2]]}', "within 1e+08 px of the origin"),
     ('{"source": [[0, 0], [1, 0]], "target": [[1, 1], [2, 2]], "handels": 1}', "unknown key(s) 'handels'"),
