@@ -233,6 +233,13 @@ def _check_step(grid: int) -> int:
     return int(grid)
 
 
+def _eval_points(points) -> FloatArray:
+    """Evaluation points as (m, 2) float64, checked; an empty array of any shape is none."""
+    if not np.size(points):
+        return np.zeros((0, 2))
+    return _in_reach(as_points(points, "points", dims=(2,), min_rows=0), "points")
+
+
 # --- forward map ----------------------------------------------------------------------------
 
 
@@ -265,8 +272,7 @@ class MLSDeformation:
         self.segments = s
         self.method = method
         self.alpha = _check_alpha(alpha)
-        self.points = (_in_reach(as_points(points, "points", dims=(2,), min_rows=0), "points") if np.size(points)
-                       else np.zeros((0, 2)))
+        self.points = _eval_points(points)
         self._coef = _deform.MLSCoefficients(self.points, p, method=method, alpha=self.alpha,
                                              p_segments=s if len(s) else None)
 
@@ -295,7 +301,7 @@ def mls_transform(points: ArrayLike, source: ArrayLike | None, target: ArrayLike
     """
     p, q, s, t = check_handles(source, target if target is not None else source, segments=segments,
                                target_segments=target_segments, method=method)
-    v = _in_reach(as_points(points, "points", dims=(2,), min_rows=0), "points")
+    v = _eval_points(points)
     q = p if q is None else q
     return _deform.deform(v, p, q, method=method, alpha=_check_alpha(alpha),
                           p_segments=s if len(s) else None, q_segments=t if len(s) else None)

@@ -403,6 +403,14 @@ def test_nearly_collinear_affine_handles(alpha):
     check_handles(line + 0.001 * zigzag, method="similarity")  # only affine needs the spread
 
 
+def test_no_points_give_no_positions():
+    """An empty points array (any shape) gives (0, 2) from both entry points."""
+    p = [[0.0, 0.0], [10.0, 0.0], [0.0, 10.0]]
+    for empty in ([], np.zeros((0, 2)), np.zeros(0)):
+        assert mls_transform(empty, p, p).shape == (0, 2)
+        assert MLSDeformation(p, empty)(p).shape == (0, 2)
+
+
 def test_bad_targets_and_segments():
     p = [[0, 0], [10, 0], [0, 10]]
     with pytest.raises(ValueError, match="target must have the shape"):
