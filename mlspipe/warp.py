@@ -240,6 +240,14 @@ def _eval_points(points) -> FloatArray:
     return _in_reach(as_points(points, "points", dims=(2,), min_rows=0), "points")
 
 
+def _warn_fallback(n: int, m: int, alpha: float) -> None:
+    """Log that the affine map used the similarity solution at ``n`` of ``m`` points."""
+    if n:
+        log.warning("affine: the moment matrix is singular at %d of %d points (handles nearly on one line, "
+                    "alpha=%g): the similarity map is used there, which shows as islands of it; use method "
+                    "'similarity' or 'rigid', or a smaller alpha", n, m, alpha)
+
+
 # --- forward map ----------------------------------------------------------------------------
 
 
@@ -275,6 +283,7 @@ class MLSDeformation:
         self.points = _eval_points(points)
         self._coef = _deform.MLSCoefficients(self.points, p, method=method, alpha=self.alpha,
                                              p_segments=s if len(s) else None)
+        _warn_fallback(self._coef.n_fallback, len(self.points), self.alpha)
 
     @classmethod
     def from_estimate(cls, source: ArrayLike | None, points: ArrayLike, **kwargs) -> "MLSDeformation":
@@ -285,6 +294,12 @@ class MLSDeformation:
     def nbytes(self) -> int:
         """Memory held by the precomputed coefficients, in bytes."""
         return self._coef.nbytes
+
+    @property
+    def n_fallback(self) -> int:
+        """Points where the affine moment matrix is singular, which take the similarity map
+        (logged as a warning; 0 for similarity and rigid)."""
+        return self._coef.n_fallback
 
     def __call__(self, target: ArrayLike | None, *, target_segments: ArrayLike | None = None) -> FloatArray:
         """Deformed positions ``f(points)`` for the target handles: (m, 2) float64."""
@@ -303,8 +318,11 @@ def mls_transform(points: ArrayLike, source: ArrayLike | None, target: ArrayLike
                                target_segments=target_segments, method=method)
     v = _eval_points(points)
     q = p if q is None else q
-    return _deform.deform(v, p, q, method=method, alpha=_check_alpha(alpha),
-                          p_segments=s if len(s) else None, q_segments=t if len(s) else None)
+    alpha = _check_alpha(alpha)
+    f, n_fallback = _deform.deform(v, p, q, method=method, alpha=alpha, p_segments=s if len(s) else None,
+                                   q_segments=t if len(s) else None, return_fallback=True)
+    _warn_fallback(n_fallback, len(v), alpha)
+    return f
 
 
 __all__.append("mls_transform")
@@ -871,6 +889,10 @@ class ImageWarper:
         self.precomputed = bool(precompute) and inverse == "exact"
         self._forward = (MLSDeformation(p, nodes, method=method, alpha=self.alpha, segments=s)
                          if self.precomputed else None)
+        #: grid nodes where the affine map takes the similarity solution (see MLSDeformation.n_fallback):
+        #: known at once when precomputed, else after the first update (None until then); with
+        #: inverse='swap' that of the last update (its handles are the targets)
+        self.n_fallback = self._forward.n_fallback if self.precomputed else None
         self._buffers = None  # reused by warp(); map() returns fresh arrays
         self._scratch = {}  # remap's staging images, reused by warp()
 
@@ -879,8 +901,12 @@ class ImageWarper:
         if self._forward is not None:
             f = self._forward(q, target_segments=t)
         else:
-            f = _deform.deform(self.nodes, self.source, q, method=self.method, alpha=self.alpha,
-                               p_segments=self.segments if len(self.segments) else None, q_segments=t)
+            f, n = _deform.deform(self.nodes, self.source, q, method=self.method, alpha=self.alpha,
+                                  p_segments=self.segments if len(self.segments) else None, q_segments=t,
+                                  return_fallback=True)
+            if self.n_fallback is None:  # it depends on the source handles only: logged once
+                self.n_fallback = n
+                _warn_fallback(n, len(self.nodes), self.alpha)
         return f.reshape(self.y.size, self.x.size, 2)
 
     def _targets(self, target, target_segments):
@@ -924,8 +950,11 @@ class ImageWarper:
         except ValueError as exc:
             raise ValueError("target: inverse='swap' needs targets that can serve as the handles of the reverse "
                              f"map: {str(exc).replace('source', 'target')}") from None
-        g = _deform.deform(self.nodes, q, self.source, method=self.method, alpha=self.alpha,
-                           p_segments=t, q_segments=self.segments if len(self.segments) else None)
+        g, n = _deform.deform(self.nodes, q, self.source, method=self.method, alpha=self.alpha, p_segments=t,
+                              q_segments=self.segments if len(self.segments) else None, return_fallback=True)
+        if n and not self.n_fallback:  # the reverse map's handles are the targets: logged when it starts
+            _warn_fallback(n, len(self.nodes), self.alpha)
+        self.n_fallback = n
         g = g.reshape(self.y.size, self.x.size, 2)
         if self.step == 1:
             mx = np.ascontiguousarray(g[:H, :W, 0], np.float32)

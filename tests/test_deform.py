@@ -403,6 +403,61 @@ def test_nearly_collinear_affine_handles(alpha):
     check_handles(line + 0.001 * zigzag, method="similarity")  # only affine needs the spread
 
 
+def _near_line_handles():
+    """Three handles 0.1 px off a 100 px line (seeded): accepted (spread 2e-3 of their extent),
+    yet with alpha = 5 the affine moment matrix is singular at 35 of the 128^2 nodes."""
+    rng = np.random.default_rng(37)
+    n = int(rng.integers(3, 7))
+    t = np.sort(rng.uniform(0, 1, n))
+    side = rng.choice([-1, 1], n)[:, None] * np.array([-0.6, 0.8])
+    return np.array([20.0, 30.0]) + 100 * t[:, None] * np.array([0.8, 0.6]) + 0.1 * side
+
+
+def test_affine_fallbacks_are_counted_and_logged(caplog):
+    """Where the affine moment matrix is singular the similarity map is used: every path counts
+    those points alike and logs one warning; they are exactly the points where the affine and
+    the similarity results agree (to 1e-9 px; the next nearest differ by 0.1 px)."""
+    p = _near_line_handles()
+    q = p + np.random.default_rng(1).normal(0, 10, p.shape)
+    ax = np.arange(0.0, 128.0)
+    v = np.stack(np.meshgrid(ax, ax), -1).reshape(-1, 2)
+    with caplog.at_level("WARNING", logger="mlspipe.warp"):
+        pre = MLSDeformation(p, v, method="affine", alpha=5)
+        fused = mls_transform(v, p, q, method="affine", alpha=5)
+        warper = ImageWarper((126, 126), p, method="affine", alpha=5, precompute=False)  # nodes -1 .. 126: v
+        assert warper.n_fallback is None  # counted by the first update
+        warper.map(q)
+        warper.map(q)
+    similar = np.hypot(*(fused - mls_transform(v, p, q, method="similarity", alpha=5)).T) < 1e-9
+    assert pre.n_fallback == similar.sum() > 0
+    assert warper.n_fallback == pre.n_fallback
+    _, n = deform(v, p, q, method="affine", alpha=5.0, return_fallback=True)
+    assert n == pre.n_fallback
+    # beside the islands the moment matrices are just regular (condition up to 1e13): the two
+    # paths agree to 3e-5 of |f| (which reaches 1.2e5 px) there, 5e-9 at alpha 1 and 2
+    np.testing.assert_allclose(pre(q), fused, rtol=0, atol=1e-4 * np.abs(fused).max())
+    msgs = [r.getMessage() for r in caplog.records]
+    assert len(msgs) == 3 and all(f"singular at {pre.n_fallback} of {len(v)} points" in m for m in msgs)
+    assert all(m == msgs[0] for m in msgs)  # once per object, not per update
+    caplog.clear()
+    # swap solves q -> p: its handles are the targets, so near-line targets are what count
+    spread = np.array([[10.0, 10.0], [110.0, 20.0], [60.0, 100.0]])
+    swap = ImageWarper((128, 128), spread, method="affine", alpha=5, inverse="swap")
+    with caplog.at_level("WARNING", logger="mlspipe.warp"):
+        swap.map(p)
+        swap.map(p)
+    assert swap.n_fallback == pre.n_fallback and len(caplog.records) == 1
+    caplog.clear()
+    with caplog.at_level("WARNING", logger="mlspipe.warp"):
+        assert MLSDeformation(p, v, method="affine", alpha=1).n_fallback == 0  # alpha 1: regular everywhere
+        for method in ("similarity", "rigid"):
+            assert MLSDeformation(p, v, method=method, alpha=5).n_fallback == 0
+        spread = np.vstack([spread, [30.0, 70.0]])
+        assert MLSDeformation(spread, v, method="affine", alpha=5).n_fallback == 0
+        mls_transform(v, spread, spread + 3, method="affine", alpha=5)
+    assert not caplog.records
+
+
 def test_no_points_give_no_positions():
     """An empty points array (any shape) gives (0, 2) from both entry points."""
     p = [[0.0, 0.0], [10.0, 0.0], [0.0, 10.0]]

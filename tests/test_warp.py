@@ -566,6 +566,21 @@ def test_cli_warp_and_figure(tmp_path, files):
     assert (_sha(img), _sha(h)) == before  # inputs never modified
 
 
+def test_cli_warp_names_affine_fallbacks(tmp_path):
+    """`mlspipe warp --method affine` with handles nearly on one line says on stderr how many
+    grid nodes took the similarity map (and still writes the image)."""
+    from test_deform import _near_line_handles
+    p = _near_line_handles()
+    img, h, out = tmp_path / "in.png", tmp_path / "h.json", tmp_path / "out.png"
+    write_image(img, checker(width=126, height=126))
+    h.write_text(json.dumps({"source": p.tolist(), "target": (p + [[3, 0], [0, 3], [-3, 0]]).tolist()}))
+    proc = run_cli("warp", img, "--handles", h, "--method", "affine", "--alpha", "5", "-o", out)
+    assert "affine: the moment matrix is singular at 35 of 16384 points" in proc.stderr
+    assert read_image(out).shape[:2] == (126, 126)
+    proc = run_cli("warp", img, "--handles", h, "--method", "rigid", "--alpha", "5", "-o", out)
+    assert "singular" not in proc.stderr
+
+
 def test_cli_help_shows_defaults():
     for cmd in ("warp", "warp-figure", "make-image"):
         text = run_cli(cmd, "--help").stdout

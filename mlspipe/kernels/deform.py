@@ -822,6 +822,7 @@ def _deform_kernel(V, P, Q, n_pts, method, alpha, nchunks, out):
     K = P.shape[0]
     nblocks = (m + _B - 1) // _B
     zero = np.int64(0)
+    fallback = 0
     for c in numba.prange(nchunks):
         CR = np.empty((K, _B))
         CI = np.empty((K, _B))
@@ -831,9 +832,10 @@ def _deform_kernel(V, P, Q, n_pts, method, alpha, nchunks, out):
         for blk in range(c * nblocks // nchunks, (c + 1) * nblocks // nchunks):
             i0 = np.int64(blk) * _B
             nb = np.int64(min(_B, m - i0))
-            _block_coefficients(V, i0, nb, P, n_pts, alpha, method, CR, CI, OM, DN, zero, zero, U0, U1, R, fix,
-                                omega, u, a, cc)
+            fallback += _block_coefficients(V, i0, nb, P, n_pts, alpha, method, CR, CI, OM, DN, zero, zero, U0, U1,
+                                            R, fix, omega, u, a, cc)
             _block_apply(CR, CI, OM, DN, zero, zero, nb, Q, method, out, i0, R[0], R[1], R[2], R[3])
+    return fallback
 
 
 @numba.njit(cache=True, error_model="numpy")
@@ -971,7 +973,8 @@ def control_points(points: FloatArray, segments: FloatArray | None) -> FloatArra
 
 
 def deform(v: FloatArray, p: FloatArray, q: FloatArray, *, method: str = "rigid", alpha: float = 1.0,
-           p_segments: FloatArray | None = None, q_segments: FloatArray | None = None) -> FloatArray:
+           p_segments: FloatArray | None = None, q_segments: FloatArray | None = None,
+           return_fallback: bool = False) -> FloatArray | tuple[FloatArray, int]:
     """Evaluate the MLS map f at points, in one pass (no precomputation kept).
 
     Parameters
@@ -985,10 +988,15 @@ def deform(v: FloatArray, p: FloatArray, q: FloatArray, *, method: str = "rigid"
         Weight exponent of the point handles, ``w = |p - v|^(-2 alpha)``.
     p_segments, q_segments : (k, 2, 2) float64 ndarray, optional
         Source and target line-segment handles ``[[ax, ay], [bx, by]]`` (weight exponent 2).
+    return_fallback : bool, optional
+        Also return the number of points where the affine moment matrix is singular and
+        the similarity solution is used (always 0 for the other methods).
 
     Returns
     -------
     f : (m, 2) float64 ndarray
+    n_fallback : int
+        Only with ``return_fallback``.
 
     Notes
     -----
@@ -999,21 +1007,22 @@ def deform(v: FloatArray, p: FloatArray, q: FloatArray, *, method: str = "rigid"
     V = np.ascontiguousarray(v, np.float64)
     n_pts = np.asarray(p).reshape(-1, 2).shape[0]
     out = np.empty((V.shape[0], 2))
+    fallback = 0
     if not V.shape[0]:
-        return out
-    if n_pts < P.shape[0]:  # segments: through their coefficients
-        _deform_kernel(V, P, Q, n_pts, _CODE[method], float(alpha), _nchunks(V.shape[0]), out)
-        return out
-    # point handles: straight from the targets (about twice as fast), then the points that
-    # need a limit or a fallback again through the coefficients
-    flag = np.empty(V.shape[0], np.bool_)
-    _direct_kernel(V, P, Q, _CODE[method], float(alpha), _nchunks(V.shape[0]), out, flag)
-    redo = np.flatnonzero(flag)
-    if redo.size:
-        sub = np.empty((redo.size, 2))
-        _deform_kernel(V[redo], P, Q, n_pts, _CODE[method], float(alpha), _nchunks(redo.size), sub)
-        out[redo] = sub
-    return out
+        pass
+    elif n_pts < P.shape[0]:  # segments: through their coefficients
+        fallback = _deform_kernel(V, P, Q, n_pts, _CODE[method], float(alpha), _nchunks(V.shape[0]), out)
+    else:
+        # point handles: straight from the targets (about twice as fast), then the points that
+        # need a limit or a fallback again through the coefficients
+        flag = np.empty(V.shape[0], np.bool_)
+        _direct_kernel(V, P, Q, _CODE[method], float(alpha), _nchunks(V.shape[0]), out, flag)
+        redo = np.flatnonzero(flag)
+        if redo.size:
+            sub = np.empty((redo.size, 2))
+            fallback = _deform_kernel(V[redo], P, Q, n_pts, _CODE[method], float(alpha), _nchunks(redo.size), sub)
+            out[redo] = sub
+    return (out, int(fallback)) if return_fallback else out
 
 
 # --- precomputation -------------------------------------------------------------------------
