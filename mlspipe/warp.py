@@ -893,6 +893,7 @@ class ImageWarper:
         #: known at once when precomputed, else after the first update (None until then); with
         #: inverse='swap' that of the last update (its handles are the targets)
         self.n_fallback = self._forward.n_fallback if self.precomputed else None
+        self._log_fallback = True
         self._buffers = None  # reused by warp(); map() returns fresh arrays
         self._scratch = {}  # remap's staging images, reused by warp()
 
@@ -906,7 +907,8 @@ class ImageWarper:
                                   return_fallback=True)
             if self.n_fallback is None:  # it depends on the source handles only: logged once
                 self.n_fallback = n
-                _warn_fallback(n, len(self.nodes), self.alpha)
+                if self._log_fallback:
+                    _warn_fallback(n, len(self.nodes), self.alpha)
         return f.reshape(self.y.size, self.x.size, 2)
 
     def _targets(self, target, target_segments):
@@ -1265,8 +1267,9 @@ def covering_map(warper: ImageWarper, target: ArrayLike | None, *,
     factor = 0.5
     while True:
         margin = max(1, int(math.ceil(factor * side / coarse_step)))
-        coarse = ImageWarper((H, W), warper.source, grid=coarse_step, margin=margin, **kw).map(
-            target, target_segments=target_segments)
+        coarse = ImageWarper((H, W), warper.source, grid=coarse_step, margin=margin, **kw)
+        coarse._log_fallback = False  # a helper of the warper, which has said it already
+        coarse = coarse.map(target, target_segments=target_segments)
         if coarse.covered[missing].all() or factor >= 64:
             break
         factor *= 2
