@@ -893,7 +893,7 @@ class ImageWarper:
         #: known at once when precomputed, else after the first update (None until then); with
         #: inverse='swap' that of the last update (its handles are the targets)
         self.n_fallback = self._forward.n_fallback if self.precomputed else None
-        self._log_fallback = True
+        self._log_fallback = True  # covering_map's helper warpers leave the warning to their warper
         self._buffers = None  # reused by warp(); map() returns fresh arrays
         self._scratch = {}  # remap's staging images, reused by warp()
 
@@ -905,11 +905,15 @@ class ImageWarper:
             f, n = _deform.deform(self.nodes, self.source, q, method=self.method, alpha=self.alpha,
                                   p_segments=self.segments if len(self.segments) else None, q_segments=t,
                                   return_fallback=True)
-            if self.n_fallback is None:  # it depends on the source handles only: logged once
-                self.n_fallback = n
-                if self._log_fallback:
-                    _warn_fallback(n, len(self.nodes), self.alpha)
+            self._record_fallback(n)
         return f.reshape(self.y.size, self.x.size, 2)
+
+    def _record_fallback(self, n: int) -> None:
+        """Keep an update's fallback count; log it when there were none before (the exact map's
+        count depends on the source handles only, swap's on the targets)."""
+        if n and not self.n_fallback and self._log_fallback:
+            _warn_fallback(n, len(self.nodes), self.alpha)
+        self.n_fallback = n
 
     def _targets(self, target, target_segments):
         return _check_targets(self.source, self.segments, target, target_segments)
@@ -954,9 +958,7 @@ class ImageWarper:
                              f"map: {str(exc).replace('source', 'target')}") from None
         g, n = _deform.deform(self.nodes, q, self.source, method=self.method, alpha=self.alpha, p_segments=t,
                               q_segments=self.segments if len(self.segments) else None, return_fallback=True)
-        if n and not self.n_fallback:  # the reverse map's handles are the targets: logged when it starts
-            _warn_fallback(n, len(self.nodes), self.alpha)
-        self.n_fallback = n
+        self._record_fallback(n)
         g = g.reshape(self.y.size, self.x.size, 2)
         if self.step == 1:
             mx = np.ascontiguousarray(g[:H, :W, 0], np.float32)
