@@ -36,3 +36,13 @@ def run_cli(*args: str, check: bool = True, cwd: Path | None = None) -> subproce
     if check and proc.returncode != 0:
         raise AssertionError(f"mlspipe {' '.join(map(str, args))} failed ({proc.returncode}):\n{proc.stderr}")
     return proc
+
+
+def near_line_handles():
+    """Three handles 0.1 px off a 100 px line (seeded): accepted (spread 2e-3 of their extent),
+    yet with alpha = 5 the affine moment matrix is singular at 35 of the 128^2 nodes."""
+    rng = np.random.default_rng(37)
+    n = int(rng.integers(3, 7))
+    t = np.sort(rng.uniform(0, 1, n))
+    side = rng.choice([-1, 1], n)[:, None] * np.array([-0.6, 0.8])
+    return np.array([20.0, 30.0]) + 100 * t[:, None] * np.array([0.8, 0.6]) + 0.1 * side

@@ -9,6 +9,8 @@ from scipy.integrate import quad
 from mlspipe.kernels.deform import METHODS, MLSCoefficients, deform, segment_weights
 from mlspipe.warp import MAX_ALPHA, ImageWarper, MLSDeformation, check_handles, mls_transform
 
+from conftest import near_line_handles
+
 
 def _perp(a):
     return np.array([-a[1], a[0]])
@@ -403,21 +405,11 @@ def test_nearly_collinear_affine_handles(alpha):
     check_handles(line + 0.001 * zigzag, method="similarity")  # only affine needs the spread
 
 
-def _near_line_handles():
-    """Three handles 0.1 px off a 100 px line (seeded): accepted (spread 2e-3 of their extent),
-    yet with alpha = 5 the affine moment matrix is singular at 35 of the 128^2 nodes."""
-    rng = np.random.default_rng(37)
-    n = int(rng.integers(3, 7))
-    t = np.sort(rng.uniform(0, 1, n))
-    side = rng.choice([-1, 1], n)[:, None] * np.array([-0.6, 0.8])
-    return np.array([20.0, 30.0]) + 100 * t[:, None] * np.array([0.8, 0.6]) + 0.1 * side
-
-
 def test_affine_fallbacks_are_counted_and_logged(caplog):
     """Where the affine moment matrix is singular the similarity map is used: every path counts
     those points alike and logs one warning; they are exactly the points where the affine and
     the similarity results agree (to 1e-9 px; the next nearest differ by 0.1 px)."""
-    p = _near_line_handles()
+    p = near_line_handles()
     q = p + np.random.default_rng(1).normal(0, 10, p.shape)
     ax = np.arange(0.0, 128.0)
     v = np.stack(np.meshgrid(ax, ax), -1).reshape(-1, 2)

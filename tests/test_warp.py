@@ -16,7 +16,7 @@ from mlspipe.kernels.deform import deform
 from mlspipe.warp import (BackwardMap, ImageWarper, check_handles, covering_map, exact_inverse, mls_transform, remap,
                           warp_image)
 
-from conftest import REPO, run_cli
+from conftest import REPO, near_line_handles, run_cli
 
 
 @pytest.fixture
@@ -569,8 +569,7 @@ def test_cli_warp_and_figure(tmp_path, files):
 def test_cli_warp_names_affine_fallbacks(tmp_path):
     """`mlspipe warp --method affine` with handles nearly on one line says on stderr how many
     grid nodes took the similarity map (and still writes the image)."""
-    from test_deform import _near_line_handles
-    p = _near_line_handles()
+    p = near_line_handles()
     img, h, out = tmp_path / "in.png", tmp_path / "h.json", tmp_path / "out.png"
     write_image(img, checker(width=126, height=126))
     h.write_text(json.dumps({"source": p.tolist(), "target": (p + [[3, 0], [0, 3], [-3, 0]]).tolist()}))
