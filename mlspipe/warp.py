@@ -40,6 +40,7 @@ from ._optional import require
 from ._typing import ArrayLike, BoolArray, FloatArray
 from ._validate import as_points
 from .kernels import deform as _deform
+from .kernels.parallel import fetch_add
 
 __all__ = ["METHODS", "INVERSES", "INTERPOLATIONS", "BORDERS", "MLSDeformation", "BackwardMap", "ImageWarper",
            "check_handles", "warp_image", "remap", "exact_inverse", "parse_fill"]
@@ -553,69 +554,77 @@ def _cell_rows(ylo0, yhi0, ylo1, yhi1, ea, eb, ec, ed, ee, eg, area0, area1, cor
 
 
 @numba.njit(parallel=True, cache=True, error_model="numpy")
-def _raster_kernel(FXf, FYf, nx, ny, x0, y0, step, row_lo, row_hi, nbands, map_x, map_y, count, flipped):
+def _raster_kernel(FXf, FYf, nx, ny, x0, y0, step, row_lo, row_hi, nbands, n_threads, map_x, map_y, count, flipped):
     H, W = count.shape
-    for band in numba.prange(nbands):
-        r0 = band * H // nbands
-        r1 = (band + 1) * H // nbands
-        if r1 <= r0:
-            continue
-        # each band owns its rows: no triangle yet, not flipped, no source position (-1), all
-        # set here, in one pass that also brings the rows into this core's cache
-        for r in range(r0, r1):
-            for c in range(W):
-                count[r, c] = 0
-                flipped[r, c] = False
-                map_x[r, c] = -1.0
-                map_y[r, c] = -1.0
-        for j in range(ny - 1):
-            if row_hi[j] < r0 or row_lo[j] > r1 - 1:
+    # each thread takes the next band of rows not yet taken (kernels.parallel): a deformation
+    # that gathers the image in some rows, or a core the host slows, no longer leaves the
+    # other thread waiting at the end
+    claimed = np.zeros(1, np.int64)
+    for _ in numba.prange(n_threads):
+        while True:
+            band = fetch_add(claimed, 0, 1)
+            if band >= nbands:
+                break
+            r0 = band * H // nbands
+            r1 = (band + 1) * H // nbands
+            if r1 <= r0:
                 continue
-            for i in range(nx - 1):
-                # the cell's two triangles, in one loop over their rows: triangle 0 is
-                # n00 -> n10 -> n11, triangle 1 n00 -> n11 -> n01 (edges A->B, B->C, C->A).
-                # On each row triangle 0 comes before triangle 1, so every pixel sees the
-                # triangles in row-major source order, as if they were rasterised one by one
-                n00 = j * nx + i
-                n10 = n00 + 1
-                n01 = n00 + nx
-                n11 = n01 + 1
-                ok0, ylo0, yhi0, area0, o0 = _tri(FXf, FYf, n00, n10, n11, r0, r1, W)
-                ok1, ylo1, yhi1, area1, o1 = _tri(FXf, FYf, n00, n11, n01, r0, r1, W)
-                if not (ok0 or ok1):
+            # each band owns its rows: no triangle yet, not flipped, no source position (-1), all
+            # set here, in one pass that also brings the rows into this core's cache
+            for r in range(r0, r1):
+                for c in range(W):
+                    count[r, c] = 0
+                    flipped[r, c] = False
+                    map_x[r, c] = -1.0
+                    map_y[r, c] = -1.0
+            for j in range(ny - 1):
+                if row_hi[j] < r0 or row_lo[j] > r1 - 1:
                     continue
-                if not ok0:
-                    ylo0, yhi0 = r1, r0 - 1
-                if not ok1:
-                    ylo1, yhi1 = r1, r0 - 1
-                ea = _edge(FXf, FYf, n00, n10, o0)  # (x1, y1, dx, dy, sign, ylo, yhi, xtop, slope)
-                eb = _edge(FXf, FYf, n10, n11, o0)
-                ec = _edge(FXf, FYf, n11, n00, o0)
-                ed = _edge(FXf, FYf, n00, n11, o1)  # ec with the other orientation
-                ee = _edge(FXf, FYf, n11, n01, o1)
-                eg = _edge(FXf, FYf, n01, n00, o1)
-                fl0 = area0 < 0.0
-                fl1 = area1 < 0.0
-                sx0 = x0 + step * i  # source position of n00
-                sy0 = y0 + step * j
-                corners0 = (sx0, sy0, sx0 + step, sy0, sx0 + step, sy0 + step)  # n00, n10, n11
-                corners1 = (sx0, sy0, sx0 + step, sy0 + step, sx0, sy0 + step)  # n00, n11, n01
-                if ok0 and ok1 and o0 == o1 and _convex(FXf, FYf, n00, n10, n11, n01):
-                    # the common case: one loop over the cell's rows, each split at the diagonal
-                    _cell_rows(ylo0, yhi0, ylo1, yhi1, ea, eb, ec, ed, ee, eg, area0, area1, corners0, corners1,
-                               fl0, map_x, map_y, count, flipped)
-                    continue
-                ready0 = False  # the affine maps, set up at each triangle's first row with pixels
-                ready1 = False
-                m0 = (0.0, 0.0, 0.0, 0.0, 0.0, 0.0)
-                m1 = (0.0, 0.0, 0.0, 0.0, 0.0, 0.0)
-                for py_i in range(min(ylo0, ylo1), max(yhi0, yhi1) + 1):
-                    if ylo0 <= py_i and py_i <= yhi0:
-                        ready0, m0 = _tri_row(py_i, ea, eb, ec, ready0, m0, area0, corners0, fl0,
-                                              map_x, map_y, count, flipped)
-                    if ylo1 <= py_i and py_i <= yhi1:
-                        ready1, m1 = _tri_row(py_i, ed, ee, eg, ready1, m1, area1, corners1, fl1,
-                                              map_x, map_y, count, flipped)
+                for i in range(nx - 1):
+                    # the cell's two triangles, in one loop over their rows: triangle 0 is
+                    # n00 -> n10 -> n11, triangle 1 n00 -> n11 -> n01 (edges A->B, B->C, C->A).
+                    # On each row triangle 0 comes before triangle 1, so every pixel sees the
+                    # triangles in row-major source order, as if they were rasterised one by one
+                    n00 = j * nx + i
+                    n10 = n00 + 1
+                    n01 = n00 + nx
+                    n11 = n01 + 1
+                    ok0, ylo0, yhi0, area0, o0 = _tri(FXf, FYf, n00, n10, n11, r0, r1, W)
+                    ok1, ylo1, yhi1, area1, o1 = _tri(FXf, FYf, n00, n11, n01, r0, r1, W)
+                    if not (ok0 or ok1):
+                        continue
+                    if not ok0:
+                        ylo0, yhi0 = r1, r0 - 1
+                    if not ok1:
+                        ylo1, yhi1 = r1, r0 - 1
+                    ea = _edge(FXf, FYf, n00, n10, o0)  # (x1, y1, dx, dy, sign, ylo, yhi, xtop, slope)
+                    eb = _edge(FXf, FYf, n10, n11, o0)
+                    ec = _edge(FXf, FYf, n11, n00, o0)
+                    ed = _edge(FXf, FYf, n00, n11, o1)  # ec with the other orientation
+                    ee = _edge(FXf, FYf, n11, n01, o1)
+                    eg = _edge(FXf, FYf, n01, n00, o1)
+                    fl0 = area0 < 0.0
+                    fl1 = area1 < 0.0
+                    sx0 = x0 + step * i  # source position of n00
+                    sy0 = y0 + step * j
+                    corners0 = (sx0, sy0, sx0 + step, sy0, sx0 + step, sy0 + step)  # n00, n10, n11
+                    corners1 = (sx0, sy0, sx0 + step, sy0 + step, sx0, sy0 + step)  # n00, n11, n01
+                    if ok0 and ok1 and o0 == o1 and _convex(FXf, FYf, n00, n10, n11, n01):
+                        # the common case: one loop over the cell's rows, each split at the diagonal
+                        _cell_rows(ylo0, yhi0, ylo1, yhi1, ea, eb, ec, ed, ee, eg, area0, area1, corners0, corners1,
+                                   fl0, map_x, map_y, count, flipped)
+                        continue
+                    ready0 = False  # the affine maps, set up at each triangle's first row with pixels
+                    ready1 = False
+                    m0 = (0.0, 0.0, 0.0, 0.0, 0.0, 0.0)
+                    m1 = (0.0, 0.0, 0.0, 0.0, 0.0, 0.0)
+                    for py_i in range(min(ylo0, ylo1), max(yhi0, yhi1) + 1):
+                        if ylo0 <= py_i and py_i <= yhi0:
+                            ready0, m0 = _tri_row(py_i, ea, eb, ec, ready0, m0, area0, corners0, fl0,
+                                                  map_x, map_y, count, flipped)
+                        if ylo1 <= py_i and py_i <= yhi1:
+                            ready1, m1 = _tri_row(py_i, ed, ee, eg, ready1, m1, area1, corners1, fl1,
+                                                  map_x, map_y, count, flipped)
 
 
 #: exact_inverse moves nodes farther than this from the origin (px) in to this distance
@@ -720,8 +729,9 @@ def exact_inverse(fx: FloatArray, fy: FloatArray, shape: tuple[int, int], *, x0:
         raise ValueError("out: 4 C-contiguous arrays of " + ", ".join(f"{s} {np.dtype(d).name}" for s, d in layout))
     map_x, map_y, count, flipped = out
     # bands of at most 64 rows (their rows stay in one core's cache), at least 4 per thread
-    nbands = max(1, min(H, max(4 * numba.get_num_threads(), -(-H // 64))))
-    _raster_kernel(fx.ravel(), fy.ravel(), nx, ny, float(x0), float(y0), float(step), lo, hi, nbands,
+    n_threads = numba.get_num_threads()
+    nbands = max(1, min(H, max(4 * n_threads, -(-H // 64))))
+    _raster_kernel(fx.ravel(), fy.ravel(), nx, ny, float(x0), float(y0), float(step), lo, hi, nbands, n_threads,
                    map_x, map_y, count, flipped)
     return map_x, map_y, count, flipped
 

@@ -248,6 +248,31 @@ def test_fold_overs_are_resolved_deterministically(rng):
     np.testing.assert_allclose(my[covered], ry[covered], atol=1e-4)
 
 
+def test_the_raster_does_not_depend_on_the_threads(rng):
+    """Bands of rows go to whichever thread is free: the maps are the same on one thread
+    and on all, for a folded grid gathered into the top rows (where the second thread finds
+    most of its bands empty and takes over the first one's)."""
+    import numba
+
+    step = 5
+    x = np.arange(-step, 300 + step + 1, step, dtype=float)
+    X, Y = np.meshgrid(x, x)
+    fx = X + rng.normal(0, 1.0, X.shape)
+    fy = 0.3 * Y + rng.normal(0, 1.0, Y.shape)  # the whole grid in rows 0..90 of 300
+    fx[:, 20] += 2.5 * step  # a fold
+    kwargs = dict(x0=x[0], y0=x[0], step=step)
+    n_threads = numba.get_num_threads()
+    try:
+        numba.set_num_threads(1)
+        one = exact_inverse(fx, fy, (300, 300), **kwargs)
+    finally:
+        numba.set_num_threads(n_threads)
+    assert (one[2] >= 3).any() and (one[2][100:] == 0).all()
+    for _ in range(20):
+        for a, b in zip(one, exact_inverse(fx, fy, (300, 300), **kwargs)):
+            assert np.array_equal(a, b)
+
+
 @pytest.mark.parametrize("bad", [np.nan, np.inf, -np.inf])
 def test_exact_inverse_refuses_non_finite_nodes(bad):
     for which in (0, 1):

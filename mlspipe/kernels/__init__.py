@@ -12,6 +12,8 @@ cellgrid
     Counting-sorted uniform cell grid and exact k-nearest-neighbour distances.
 mesh
     Sums over a triangle mesh's faces per vertex (area-weighted normals).
+parallel
+    Work units claimed at run time by numba's threads (an atomic counter).
 deform
     MLS image deformation (Schaefer et al. 2006): affine, similarity, rigid maps of
     point and line-segment handles, with the precomputation for fixed source handles.
