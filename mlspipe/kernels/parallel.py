@@ -54,4 +54,3 @@ def fetch_add(typingctx, arr, index, value):
         return builder.atomic_rmw("add", ptr, args[2], "monotonic")
 
     return sig, codegen
-
