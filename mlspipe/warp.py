@@ -431,21 +431,25 @@ def _split_span(py_i, lo, split, hi, ra, rb, ax, ay, sa, sb, bx, by, tri_flipped
     lo..split-1 take the map (ra + ax px, rb + ay px), split..hi (sa + bx px, sb + by px).
     The first triangle at a pixel sets its source position, a later one only replaces a
     flipped one by an unflipped one; every triangle counts (saturating at 65535). One loop
-    with a select, not two short ones: their exits are what a row costs."""
-    for px_i in range(lo, hi + 1):
-        c = count[py_i, px_i]
-        if c == 0 or (flipped[py_i, px_i] and not tri_flipped):
-            px = float(px_i)
-            left = px_i < split
+    with a select, not two short ones: their exits are what a row costs. The indices are
+    unsigned (they are never negative here): numba then skips its negative-index wraparound
+    on each of the four arrays, which took 7 % of the raster at step 5."""
+    r = np.uintp(py_i)
+    for px_s in range(lo, hi + 1):
+        px_i = np.uintp(px_s)
+        c = count[r, px_i]
+        if c == 0 or (flipped[r, px_i] and not tri_flipped):
+            px = float(px_s)
+            left = px_s < split
             r0 = ra if left else sa
             r1 = rb if left else sb
             m0 = ax if left else bx
             m1 = ay if left else by
-            map_x[py_i, px_i] = r0 + m0 * px
-            map_y[py_i, px_i] = r1 + m1 * px
-            flipped[py_i, px_i] = tri_flipped
+            map_x[r, px_i] = r0 + m0 * px
+            map_y[r, px_i] = r1 + m1 * px
+            flipped[r, px_i] = tri_flipped
         if c < 65535:
-            count[py_i, px_i] = c + 1
+            count[r, px_i] = c + 1
 
 
 @numba.njit(cache=True, error_model="numpy", inline="always")
@@ -570,9 +574,12 @@ def _raster_kernel(FXf, FYf, nx, ny, x0, y0, step, row_lo, row_hi, nbands, n_thr
             if r1 <= r0:
                 continue
             # each band owns its rows: no triangle yet, not flipped, no source position (-1), all
-            # set here, in one pass that also brings the rows into this core's cache
-            for r in range(r0, r1):
-                for c in range(W):
+            # set here, in one pass that also brings the rows into this core's cache (unsigned
+            # indices: see _split_span)
+            for rs in range(r0, r1):
+                r = np.uintp(rs)
+                for cs in range(W):
+                    c = np.uintp(cs)
                     count[r, c] = 0
                     flipped[r, c] = False
                     map_x[r, c] = -1.0
