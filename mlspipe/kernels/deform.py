@@ -763,12 +763,17 @@ def _rigid(fx, fy, nd, qx, qy):
 
 @numba.njit(cache=True, error_model="numpy", fastmath=_FAST, inline="always")
 def _weighted_sum(C, c0, nb, Q, sx, sy):
-    """s[b] += sum_k C[k, c0 + b] q_k for b < nb: real coefficients times the targets."""
+    """s[b] += sum_k C[k, c0 + b] q_k for b < nb: real coefficients times the targets.
+
+    The indices are unsigned (never negative here): with signed ones numba tests each for
+    a negative wraparound, and these loops, like :func:`_block_apply`'s complex one, then ran
+    1.5-1.8x slower (the precomputed forward map at step 5, 512²; same results)."""
     for k in range(C.shape[0]):
         qx = Q[k, 0]
         qy = Q[k, 1]
-        for b in range(nb):
-            w = C[k, c0 + b]
+        for bs in range(nb):
+            b = np.uintp(bs)
+            w = C[np.uintp(k), np.uintp(c0 + bs)]
             sx[b] += w * qx
             sy[b] += w * qy
 
@@ -794,9 +799,10 @@ def _block_apply(CR, CI, OM, DN, j0, jo, nb, Q, method, out, i0, fx, fy, gx, gy,
         for k in range(K):
             qx = Q[k, 0] - rx
             qy = Q[k, 1] - ry
-            for b in range(nb):
-                cr = CR[k, j0 + b]
-                ci = CI[k, j0 + b]
+            for bs in range(nb):
+                b = np.uintp(bs)  # unsigned indices: see _weighted_sum
+                cr = CR[np.uintp(k), np.uintp(j0 + bs)]
+                ci = CI[np.uintp(k), np.uintp(j0 + bs)]
                 fx[b] += qx * cr - qy * ci
                 fy[b] += qx * ci + qy * cr
     if method == 2:
