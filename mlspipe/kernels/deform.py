@@ -767,7 +767,7 @@ def _weighted_sum(C, c0, nb, Q, sx, sy):
 
     The indices are unsigned (never negative here): with signed ones numba tests each for
     a negative wraparound, and these loops, like :func:`_block_apply`'s complex one, then ran
-    1.5-1.8x slower (the precomputed forward map at step 5, 512²; same results)."""
+    1.4-1.8x slower (the precomputed forward map at step 5, 512²; same results)."""
     for k in range(C.shape[0]):
         qx = Q[k, 0]
         qy = Q[k, 1]
