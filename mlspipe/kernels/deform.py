@@ -1036,6 +1036,8 @@ def deform(v: FloatArray, p: FloatArray, q: FloatArray, *, method: str = "rigid"
 
 @numba.njit(parallel=True, cache=True, error_model="numpy")
 def _precompute_kernel(V, P, n_pts, method, alpha, nchunks, CR, CI, OM, DN):
+    """Coefficients of the points V into the blocked arrays: block ``blk`` of B points is
+    ``CR[blk]`` (K, B), ``DN[blk]`` (B,), written as columns 0.. of those views."""
     m = V.shape[0]
     K = P.shape[0]
     nblocks = (m + _B - 1) // _B
@@ -1047,25 +1049,25 @@ def _precompute_kernel(V, P, n_pts, method, alpha, nchunks, CR, CI, OM, DN):
         for blk in range(c * nblocks // nchunks, (c + 1) * nblocks // nchunks):
             i0 = np.int64(blk) * _B
             nb = np.int64(min(_B, m - i0))
-            if method == 2:
-                fallback += _block_coefficients(V, i0, nb, P, n_pts, alpha, method, CR, CI, OM, DN, i0, i0,
-                                                U0, U1, R, fix, omega, u, a, cc)
-            else:
-                fallback += _block_coefficients(V, i0, nb, P, n_pts, alpha, method, CR, CI, OMs, DN, i0, zero,
-                                                U0, U1, R, fix, omega, u, a, cc)
+            OMb = OM[blk] if method == 2 else OMs
+            fallback += _block_coefficients(V, i0, nb, P, n_pts, alpha, method, CR[blk], CI[blk], OMb, DN[blk],
+                                            zero, zero, U0, U1, R, fix, omega, u, a, cc)
     return fallback
 
 
 @numba.njit(parallel=True, cache=True, error_model="numpy", fastmath=_FAST)
 def _apply_kernel(CR, CI, OM, DN, Q, method, real_only, nchunks, out):
-    m = CR.shape[1]
+    m = out.shape[0]
     nblocks = (m + _B - 1) // _B
+    zero = np.int64(0)
     for c in numba.prange(nchunks):
         R = np.empty((4, _B))
         for blk in range(c * nblocks // nchunks, (c + 1) * nblocks // nchunks):
             i0 = np.int64(blk) * _B
             nb = np.int64(min(_B, m - i0))
-            _block_apply(CR, CI, OM, DN, i0, i0, nb, Q, method, out, i0, R[0], R[1], R[2], R[3], real_only)
+            OMb = OM[blk] if method == 2 else OM[0]
+            _block_apply(CR[blk], CI[blk], OMb, DN[blk], zero, zero, nb, Q, method, out, i0, R[0], R[1], R[2], R[3],
+                         real_only)
 
 
 class MLSCoefficients:
@@ -1088,18 +1090,27 @@ class MLSCoefficients:
 
     Attributes
     ----------
-    real, imag : (K, m) float64 ndarray
+    real, imag : (nblocks, K, B) float64 ndarray
         Complex coefficient per control point (``K = n + 2k``: the point handles, then
-        the ends of each segment) and evaluation point: ``f = sum_k coef_k q_k``
-        (complex product) for affine (real coefficients) and similarity, ``vec f`` for rigid.
-        ``imag`` is None for affine when no point needed the similarity fallback (all
-        coefficients real).
-    omega : (K, m) float64 ndarray or None
+        the ends of each segment) and evaluation point, in blocks of ``B`` points: point
+        ``i`` is ``[i // B, :, i % B]`` (the last block is padded with zeros). ``f = sum_k
+        coef_k q_k`` (complex product) for affine (real coefficients) and similarity,
+        ``vec f`` for rigid. ``imag`` is None for affine when no point needed the
+        similarity fallback (all coefficients real).
+    omega : (nblocks, K, B) float64 ndarray or None
         Centroid weights (rigid only).
-    dnorm : (m,) float64 ndarray
+    dnorm : (nblocks, B) float64 ndarray
         ``|v - p*|``.
     n_fallback : int
         Affine only: points where the moment matrix is singular and similarity is used.
+
+    Notes
+    -----
+    Blocks, not (K, m) rows: an update reads each block's coefficients as one contiguous
+    run instead of K (rigid: 3K) strided streams. In a warp, where the raster and the remap
+    have pushed the coefficients out of the caches, that made the step-5 forward map at
+    512² take 0.17 ms instead of 0.25 on two threads and 0.32 instead of 0.51 on one
+    (rigid, 16 handles; same results).
     """
 
     def __init__(self, v: FloatArray, p: FloatArray, *, method: str, alpha: float = 1.0,
@@ -1110,15 +1121,17 @@ class MLSCoefficients:
         V = np.ascontiguousarray(v, np.float64)
         m, K = V.shape[0], P.shape[0]
         code = _CODE[method]
-        self.real = np.empty((K, m))
-        self.imag = np.empty((K, m))
-        self.omega = np.empty((K, m)) if code == 2 else None
-        self.dnorm = np.empty(m)
+        nblocks = -(-m // _B)
+        self.m = m
+        self.real = np.zeros((nblocks, K, _B))
+        self.imag = np.zeros((nblocks, K, _B))
+        self.omega = np.zeros((nblocks, K, _B)) if code == 2 else None
+        self.dnorm = np.zeros((nblocks, _B))
         self.n_fallback = 0
         if m:
             self.n_fallback = int(_precompute_kernel(V, P, self.n_points, code, float(alpha), _nchunks(m),
                                                      self.real, self.imag,
-                                                     self.omega if code == 2 else np.empty((K, 1)), self.dnorm))
+                                                     self.omega if code == 2 else np.empty((1, K, 1)), self.dnorm))
         self._code = code
         if code == 0 and self.n_fallback == 0:
             # affine coefficients are real where the moment matrix is regular: not storing the
@@ -1134,9 +1147,9 @@ class MLSCoefficients:
     def apply(self, q: FloatArray, q_segments: FloatArray | None = None) -> FloatArray:
         """f at the points for target handles ``q`` (and ``q_segments``): (m, 2) float64."""
         Q = control_points(q, q_segments)
-        m = self.real.shape[1]
+        m = self.m
         out = np.empty((m, 2))
-        omega = self.omega if self.omega is not None else np.empty((Q.shape[0], 1))
+        omega = self.omega if self.omega is not None else np.empty((1, Q.shape[0], 1))
         if m:
             real_only = self.imag is None
             imag = self.real if real_only else self.imag  # not read
