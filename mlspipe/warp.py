@@ -107,6 +107,10 @@ def _as_handles(value, name: str) -> FloatArray:
     arr = np.asarray(value, dtype=np.float64)
     if arr.size == 0:
         return np.zeros((0, 2))
+    if arr.ndim == 2 and arr.shape[1] == 2 and arr.flags.c_contiguous and np.abs(arr).max() <= MAX_COORD:
+        # the common case in one reduction (NaN fails the comparison): checked once per
+        # interactive update, where the two checks below took 15 us of some 2 ms
+        return arr
     return _in_reach(as_points(arr, name, dims=(2,)), name)
 
 
@@ -304,7 +308,10 @@ class MLSDeformation:
 
     def __call__(self, target: ArrayLike | None, *, target_segments: ArrayLike | None = None) -> FloatArray:
         """Deformed positions ``f(points)`` for the target handles: (m, 2) float64."""
-        q, t = _check_targets(self.source, self.segments, target, target_segments)
+        return self._apply(*_check_targets(self.source, self.segments, target, target_segments))
+
+    def _apply(self, q: FloatArray, t: FloatArray | None) -> FloatArray:
+        """:meth:`__call__` for targets already checked by :func:`_check_targets`."""
         return self._coef.apply(q, t)
 
 
@@ -917,7 +924,7 @@ class ImageWarper:
     def _forward_map(self, q, t):
         """f at the grid nodes, (ny, nx, 2): from the precomputation, or evaluated afresh."""
         if self._forward is not None:
-            f = self._forward(q, target_segments=t)
+            f = self._forward._apply(q, t)  # q, t checked by _targets
         else:
             f, n = _deform.deform(self.nodes, self.source, q, method=self.method, alpha=self.alpha,
                                   p_segments=self.segments if len(self.segments) else None, q_segments=t,
@@ -1176,6 +1183,24 @@ def _unpremultiply_kernel(res, top, covered, use_mask, colour, integer, out):
                         out[r, c, k] = _store(colour[k], integer, t, big)
 
 
+def _remap_settings(cv2, channels, dtype, squeeze, interpolation, border, fill):
+    """OpenCV's flags, the channels remapped, whether to squeeze, the image's full scale and
+    the fill in its units, for :func:`_remap` (kept per warper: parsing them each update
+    took some 10 us)."""
+    flag, bmode = _cv_flags(cv2, interpolation, border)
+    top = 1.0 if dtype == np.float32 else float(np.iinfo(dtype).max)
+    colour = parse_fill(fill, channels)  # 8-bit units, None = transparent
+    if channels != 4 and (colour is None or len(colour) == 4):
+        # a transparent (or translucent) outside on an image without alpha: an opaque alpha is
+        # added (by the premultiplication below)
+        channels = 4
+        squeeze = False
+    if colour is None:
+        colour = (0.0, 0.0, 0.0, 0.0)
+    colour = tuple(c * top / 255.0 for c in colour)  # to the image's range (uint16, float32 in [0, 1])
+    return flag, bmode, channels, squeeze, top, colour
+
+
 def _remap(image, bmap, *, interpolation, border, fill, scratch):
     cv2 = require("cv2", "MLS image warping")
     image = np.asarray(image)
@@ -1187,20 +1212,21 @@ def _remap(image, bmap, *, interpolation, border, fill, scratch):
         raise ValueError(f"image: OpenCV's remap needs sides below {_MAX_SIDE}, got {image.shape[:2]}")
     if bmap.map_x.shape != bmap.map_y.shape or bmap.map_x.ndim != 2:
         raise ValueError("bmap: map_x and map_y must be equal (H, W) arrays")
-    flag, bmode = _cv_flags(cv2, interpolation, border)
     squeeze = image.ndim == 2
     img = image[..., None] if squeeze else image
-    channels = img.shape[2]
-    top = 1.0 if img.dtype == np.float32 else float(np.iinfo(img.dtype).max)
-    colour = parse_fill(fill, channels)  # 8-bit units, None = transparent
-    if channels != 4 and (colour is None or len(colour) == 4):
-        # a transparent (or translucent) outside on an image without alpha: an opaque alpha is
-        # added (by the premultiplication below)
-        channels = 4
-        squeeze = False
-    if colour is None:
-        colour = (0.0, 0.0, 0.0, 0.0)
-    colour = tuple(c * top / 255.0 for c in colour)  # to the image's range (uint16, float32 in [0, 1])
+    key = ("settings", interpolation, border, fill, squeeze, img.shape[2], img.dtype)
+    keep = scratch is not None
+    settings = None
+    if keep:
+        try:
+            settings = scratch.get(key)
+        except TypeError:  # an unhashable fill (a list): parsed each time
+            keep = False
+    if settings is None:
+        settings = _remap_settings(cv2, img.shape[2], img.dtype, squeeze, interpolation, border, fill)
+        if keep:
+            scratch[key] = settings
+    flag, bmode, channels, squeeze, top, colour = settings
     mx, my = bmap.map_x, bmap.map_y
     # Uncovered pixels hold the map value -1: with a constant border OpenCV reads them as
     # the border colour (the fill) already, for every interpolation (at an integer
