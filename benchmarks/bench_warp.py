@@ -13,7 +13,8 @@ Compares, on 16 seeded random handles:
   forward map, exact inverse into reused buffers, cv2.remap);
 * OpenCV's ThinPlateSplineShapeTransformer (estimate + warpImage).
 
-Then the grid-versus-per-pixel map error (mean, p99, max in px) for each grid step.
+Then the step-5 goal with the reference timed between the updates (see goal_check), and
+the grid-versus-per-pixel map error (mean, p99, max in px) for each grid step.
 Times are medians of repeated runs (and the minimum), in milliseconds, each including
 cv2.remap of an RGB uint8 image. The machine's load is printed: other processes on a
 2-core machine inflate every number, so compare the ratios within one run.
@@ -186,6 +187,8 @@ def main() -> None:
         t = f"{tps / med:5.1f}x" if tps and med > 0 else "    - "
         print(f"| {name:<78} | {size}² | {med:9.2f} | {mn:6.2f} | {r} | {t} |")
 
+    goal_check(args.quick)
+
     # --- accuracy: grid versus per-pixel ------------------------------------------------------
     print()
     print("Map error of a grid of step s against per-pixel evaluation, 512², px:")
@@ -218,6 +221,58 @@ def main() -> None:
           f"p99 {np.percentile(d, 99):.2f} px, max {d.max():.2f} px")
     print(f"load average at end: {os.getloadavg()[0]:.2f}")
     print(f"{core_probe()} (at the end)")
+
+
+#: OpenCV's TPS (estimate + warpImage) at 512² on this host when the issue set the 3 ms goal
+TPS_AT_GOAL_MS = 50.0
+GOAL_MS = 3.0
+
+
+def goal_check(quick: bool) -> None:
+    """The step-5 goal, with the reference timed between the updates.
+
+    The host's speed changes within seconds (OpenCV's TPS, which runs on one thread, took
+    60 and 93 ms in two consecutive measurements), so a median of consecutive calls says
+    as much about the host's state during them as about the code. Here each round times
+    one TPS call and then 20 updates of each method: per round, the update's median, and
+    the same scaled to the TPS speed at which the goal was set (x 50 ms / that round's TPS
+    time). The scaled figure answers "at the speed the goal was set on"; the unscaled one
+    is what this host gave now.
+    """
+    n = 512
+    p, q = handles(n, np.random.default_rng(SEED + n))
+    img = image(n, np.random.default_rng(SEED))
+    warpers = {m: ImageWarper((n, n), p, method=m, grid=5) for m in ("affine", "similarity", "rigid")}
+    for w in warpers.values():
+        w.warp(img, q)
+    tps_warp(img, p, q)
+    rounds = 5 if quick else 15
+    res = {m: [] for m in warpers}
+    for _ in range(rounds):
+        for m, w in warpers.items():
+            t0 = time.perf_counter()
+            tps_warp(img, p, q)
+            tps = 1e3 * (time.perf_counter() - t0)
+            ts = []
+            for _ in range(20):
+                t0 = time.perf_counter()
+                w.warp(img, q)
+                ts.append(time.perf_counter() - t0)
+            res[m].append((tps, 1e3 * float(np.median(ts))))
+    print()
+    print(f"Goal check, 512², step 5 (<= {GOAL_MS:g} ms): {rounds} rounds, each one TPS call then 20 updates per "
+          f"method; 'scaled' is the update x {TPS_AT_GOAL_MS:g} ms / that round's TPS time:")
+    print("| method     | update, median of rounds ms | rounds <= 3 ms | TPS median ms | TPS / update | "
+          "scaled median ms | scaled rounds <= 3 ms |")
+    print("|------------|-----------------------------|----------------|---------------|--------------|"
+          "------------------|-----------------------|")
+    for m, r in res.items():
+        tps = np.array([a for a, _ in r])
+        upd = np.array([b for _, b in r])
+        scaled = upd * TPS_AT_GOAL_MS / tps
+        print(f"| {m:<10} | {np.median(upd):27.2f} | {int(np.sum(upd <= GOAL_MS)):>6d} of {rounds:<4d} | "
+              f"{np.median(tps):13.1f} | {np.median(tps / upd):11.1f}x | {np.median(scaled):16.2f} | "
+              f"{int(np.sum(scaled <= GOAL_MS)):>9d} of {rounds:<8d} |")
 
 
 def _maps(bmap):
