@@ -1103,6 +1103,8 @@ class MLSCoefficients:
         ``|v - p*|``.
     n_fallback : int
         Affine only: points where the moment matrix is singular and similarity is used.
+    m : int
+        Number of evaluation points.
 
     Notes
     -----
