@@ -10,6 +10,7 @@ _HINTS = {
               "on Debian it also needs: apt-get install libusb-1.0-0 libvulkan1 mesa-vulkan-drivers",
     "pymeshlab": "pip install pymeshlab",
     "cv2": "pip install opencv-contrib-python-headless",
+    "PIL.Image": "pip install pillow",
 }
 
 

@@ -564,12 +564,42 @@ EIGHT_BIT_FORMATS = (".jpg", ".jpeg", ".bmp", ".webp")
 _HANDLE_KEYS = ("source", "target", "segments", "description", "comment")
 
 
+#: EXIF orientation (TIFF tag 274) -> how the stored pixels are turned to be shown, on
+#: (rows, columns, ...) arrays: 2 mirrors left-right, 3 turns half round, 4 mirrors top to
+#: bottom, 5 transposes, 6 turns a quarter clockwise, 7 transverses, 8 a quarter anticlockwise
+#: (OpenCV's own turns of images without alpha, checked in the tests).
+_EXIF_TURNS = {
+    1: lambda a: a,
+    2: lambda a: a[:, ::-1],
+    3: lambda a: a[::-1, ::-1],
+    4: lambda a: a[::-1],
+    5: lambda a: a.swapaxes(0, 1),
+    6: lambda a: np.rot90(a, -1),
+    7: lambda a: a[::-1, ::-1].swapaxes(0, 1),
+    8: lambda a: np.rot90(a, 1),
+}
+
+
+def _exif_orientation(path: Path) -> int:
+    """The EXIF orientation of an image file, 1 where it has none, read by Pillow (which
+    opens the file lazily: the header and the EXIF block, not the pixels where the format
+    keeps them apart)."""
+    Image = require("PIL.Image", "the EXIF orientation of images with alpha")
+    try:
+        with Image.open(path) as im:
+            value = int(im.getexif().get(0x0112, 1))
+    except (OSError, ValueError, TypeError, SyntaxError, Image.DecompressionBombError):
+        return 1  # a file OpenCV decodes and Pillow does not: as stored, as before
+    return value if value in _EXIF_TURNS else 1
+
+
 def read_image(path: PathType) -> np.ndarray:
     """Read an image as ``(H, W)`` grey, ``(H, W, 3)`` RGB or ``(H, W, 4)`` RGBA (uint8 or uint16).
 
-    Images without alpha are turned as their EXIF orientation says (as viewers show them);
-    OpenCV keeps an alpha channel only by ignoring the orientation, so RGBA images are
-    read as stored.
+    Images are turned as their EXIF orientation says, as viewers show them. OpenCV keeps
+    an alpha channel of a PNG or WebP image only by ignoring the orientation, so for those
+    the orientation is read with Pillow and applied here. (A TIFF with unassociated alpha
+    comes from OpenCV with its colours premultiplied by alpha; it is returned as decoded.)
 
     Raises
     ------
@@ -595,6 +625,10 @@ def read_image(path: PathType) -> np.ndarray:
         shown = cv2.imdecode(data, shown_flags)
         if shown is not None and shown.dtype == image.dtype and shown.ndim == image.ndim:
             image = shown
+    elif image.ndim == 3 and image.shape[2] == 4 and path.suffix.lower() in (".png", ".webp"):
+        # (a TIFF comes turned from OpenCV's decoder already, alpha and all: libtiff's RGBA
+        # interface applies the orientation tag)
+        image = _EXIF_TURNS[_exif_orientation(path)](image)
     if image.dtype not in (np.uint8, np.uint16):
         raise InputError(path, f"unsupported pixel type {image.dtype} (8- or 16-bit images only)")
     if image.ndim == 3 and image.shape[2] == 1:

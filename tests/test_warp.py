@@ -820,6 +820,50 @@ def test_jpeg_exif_orientation_is_applied(tmp_path):
         assert np.abs(got.astype(int) - shown.astype(int)).max() <= 2
 
 
+def _png_with_exif(png: bytes, orientation: int) -> bytes:
+    """A PNG file with an eXIf chunk holding only this orientation, after its IHDR chunk."""
+    import struct
+    import zlib
+
+    tiff = b"II*\x00" + struct.pack("<IH", 8, 1) + struct.pack("<HHII", 0x0112, 3, 1, orientation) + b"\0" * 4
+    chunk = struct.pack(">I", len(tiff)) + b"eXIf" + tiff + struct.pack(">I", zlib.crc32(b"eXIf" + tiff))
+    return png[:33] + chunk + png[33:]  # 8-byte signature, 25-byte IHDR
+
+
+def test_exif_orientation_is_applied_with_alpha(tmp_path):
+    """OpenCV keeps alpha only by ignoring the orientation (IMREAD_UNCHANGED): read_image
+    turns RGBA PNG and WebP images itself, 8- and 16-bit, and leaves TIFFs, which OpenCV's
+    decoder turns already, alone. Checked against the stored pixels turned by the test's
+    own table, which the JPEG test checks against OpenCV and Pillow."""
+    Image = pytest.importorskip("PIL.Image")
+    rng = np.random.default_rng(4)
+    rgba = cv2.resize(rng.uniform(0, 255, (8, 20, 4)).astype(np.uint8), (100, 40))
+    rgba[:10, :30] = (255, 0, 0, 255)  # the top left corner, opaque
+    rgba[-10:, -30:, 3] = 0  # the bottom right corner, transparent
+    deep = rgba.astype(np.uint16) * 257 + 3  # 16-bit, not a multiple of 257
+    for orientation in range(1, 9):
+        for kind in ("png", "webp", "png16", "tif"):
+            path = tmp_path / f"o{orientation}_{kind}.{kind[:4] if kind != 'png16' else 'png'}"
+            if kind == "png16":
+                ok, buf = cv2.imencode(".png", cv2.cvtColor(deep, cv2.COLOR_RGBA2BGRA))
+                assert ok
+                path.write_bytes(_png_with_exif(buf.tobytes(), orientation))
+                want = _EXIF_TURNS[orientation](deep)
+            else:
+                im = Image.fromarray(rgba, "RGBA")
+                exif = im.getexif()
+                exif[0x0112] = orientation
+                im.save(path, exif=exif.tobytes(), **({"lossless": True, "exact": True} if kind == "webp" else {}))
+                want = _EXIF_TURNS[orientation](rgba)
+            got = read_image(path)
+            assert got.shape == want.shape and got.dtype == want.dtype, (kind, orientation)
+            if kind == "tif":
+                # OpenCV returns a TIFF's unassociated-alpha colours premultiplied: alpha only
+                np.testing.assert_array_equal(got[..., 3], want[..., 3], err_msg=f"{kind} {orientation}")
+            else:
+                np.testing.assert_array_equal(got, want, err_msg=f"{kind} {orientation}")
+
+
 def test_grey_panels_share_the_8_bit_range():
     import matplotlib
 
