@@ -843,7 +843,7 @@ def test_exif_orientation_is_applied_with_alpha(tmp_path):
     deep = rgba.astype(np.uint16) * 257 + 3  # 16-bit, not a multiple of 257
     for orientation in range(1, 9):
         for kind in ("png", "webp", "png16", "tif"):
-            path = tmp_path / f"o{orientation}_{kind}.{kind[:4] if kind != 'png16' else 'png'}"
+            path = tmp_path / f"o{orientation}_{kind}.{'png' if kind == 'png16' else kind}"
             if kind == "png16":
                 ok, buf = cv2.imencode(".png", cv2.cvtColor(deep, cv2.COLOR_RGBA2BGRA))
                 assert ok
