@@ -1,6 +1,6 @@
 """Speed and accuracy of MLS image warping, side by side in one run.
 
-    .venv/bin/python benchmarks/bench_warp.py [--quick]
+    .venv/bin/python benchmarks/bench_warp.py [--quick] [--threads T] [--goal-checks N]
 
 Compares, on 16 seeded random handles:
 
@@ -100,7 +100,11 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--quick", action="store_true", help="fewer repeats, no 1024^2 numpy reference")
     ap.add_argument("--threads", type=int, default=None, help="threads for numba and OpenCV (default: all cores)")
+    ap.add_argument("--goal-checks", type=int, default=0, metavar="N",
+                    help="run only the step-5 goal check, N times (no table, no map errors)")
     args = ap.parse_args()
+    if args.goal_checks < 0:
+        ap.error(f"--goal-checks must be >= 0, got {args.goal_checks}")
     if args.threads:
         numba.set_num_threads(args.threads)
         cv2.setNumThreads(args.threads)
@@ -110,6 +114,13 @@ def main() -> None:
           f"{os.cpu_count()} cores")
     print(f"# load average at start: {os.getloadavg()[0]:.2f} (2 cores; > 0.5 means other work competes)")
     print(f"# {core_probe()}")
+    if args.goal_checks:
+        for _ in range(args.goal_checks):
+            goal_check(args.quick)
+        print()
+        print(f"load average at end: {os.getloadavg()[0]:.2f}")
+        print(f"{core_probe()} (at the end)")
+        return
     print()
     rows = []
 
