@@ -483,8 +483,8 @@ def _point_frame(vx, vy, P, n_pts, Pf):
 
 
 @numba.njit(cache=True, error_model="numpy")
-def _scalar_column(vx, vy, P, n_pts, alpha, method, omega, u, a, cc, CR, CI, OM, DN, j, jo):
-    """The coefficients of one point by the scalar path, written to column j (jo for OM).
+def _scalar_column(vx, vy, P, n_pts, alpha, method, omega, u, a, cc, CR, CI, OM, DN, j):
+    """The coefficients of one point by the scalar path, written to column j of CR, CI, OM and DN.
 
     With segment handles it works in the frame of the nearest segment
     (:func:`_segment_frame`). Next to a segment its weights, of order 1/dist^3, dwarf the
@@ -509,19 +509,19 @@ def _scalar_column(vx, vy, P, n_pts, alpha, method, omega, u, a, cc, CR, CI, OM,
             gx, gy, g2 = _segment_frame(vx, vy, P, n_pts, Ps)
             if g2 <= r2:  # a segment is the nearest control: its frame
                 fx, fy, Pf = gx, gy, Ps
-        return _scalar_column_at(fx, fy, Pf, n_pts, alpha, method, omega, u, a, cc, CR, CI, OM, DN, j, jo, True)
+        return _scalar_column_at(fx, fy, Pf, n_pts, alpha, method, omega, u, a, cc, CR, CI, OM, DN, j, True)
     fx, fy, _ = _segment_frame(vx, vy, P, n_pts, Pf)
-    return _scalar_column_at(fx, fy, Pf, n_pts, alpha, method, omega, u, a, cc, CR, CI, OM, DN, j, jo, True)
+    return _scalar_column_at(fx, fy, Pf, n_pts, alpha, method, omega, u, a, cc, CR, CI, OM, DN, j, True)
 
 
 @numba.njit(cache=True, error_model="numpy")
-def _scalar_column_at(vx, vy, P, n_pts, alpha, method, omega, u, a, cc, CR, CI, OM, DN, j, jo, frame):
+def _scalar_column_at(vx, vy, P, n_pts, alpha, method, omega, u, a, cc, CR, CI, OM, DN, j, frame):
     """:func:`_scalar_column` in the coordinates given (``frame``: a segment's)."""
     K = P.shape[0]
     snapped, psx, psy, dx, dy = _node(vx, vy, P, n_pts, alpha, omega, u)
     if method == 2:
         for k in range(K):
-            OM[k, jo] = omega[k]
+            OM[k, j] = omega[k]
     if snapped:
         DN[j] = 0.0
         for k in range(K):
@@ -541,9 +541,8 @@ def _scalar_column_at(vx, vy, P, n_pts, alpha, method, omega, u, a, cc, CR, CI, 
 
 
 @numba.njit(cache=True, error_model="numpy")
-def _block_coefficients(V, i0, nb, P, n_pts, alpha, method, CR, CI, OM, DN, j0, jo, U0, U1, R, fix,
-                        omega, u, a, cc):
-    """Coefficients of points V[i0:i0+nb] into columns j0.. of CR, CI, DN and jo.. of OM.
+def _block_coefficients(V, i0, nb, P, n_pts, alpha, method, CR, CI, OM, DN, U0, U1, R, fix, omega, u, a, cc):
+    """Coefficients of points V[i0:i0+nb] into columns 0..nb-1 of CR, CI, OM (K, B) and DN (B,).
 
     CR + i CI per control point and point: affine A_k + omega_k, similarity
     c_k / mu + omega_k, rigid c_k (then OM = omega and DN = |d|). U0, U1 (K, B) and
@@ -650,7 +649,7 @@ def _block_coefficients(V, i0, nb, P, n_pts, alpha, method, CR, CI, OM, DN, j0, 
             m00[b] += u0 * hx
             m01[b] += 0.5 * (u0 * hy + u1 * hx)
             m11[b] += u1 * hy
-            OM[k, jo + b] = w * tot[b]
+            OM[k, b] = w * tot[b]
     for j in range(nseg):
         ka = n_pts + 2 * j
         ax = P[ka, 0]
@@ -676,8 +675,8 @@ def _block_coefficients(V, i0, nb, P, n_pts, alpha, method, CR, CI, OM, DN, j0, 
             m00[b] += ua0 * hax + ub0 * hbx
             m01[b] += 0.5 * (ua0 * hay + ua1 * hax + ub0 * hby + ub1 * hbx)
             m11[b] += ua1 * hay + ub1 * hby
-            OM[ka, jo + b] = (d00 + d01) * tot[b]
-            OM[ka + 1, jo + b] = (d01 + d11) * tot[b]
+            OM[ka, b] = (d00 + d01) * tot[b]
+            OM[ka + 1, b] = (d01 + d11) * tot[b]
     # sum_k u_k = 0 exactly, also in floating point (as in _node): the coefficients multiply q_k, not
     # q_k - q*, so their sum's rounding error would be amplified by |q|. Next to a handle
     # that error is large (its weight dwarfs the others and p_k - p* is rounding noise):
@@ -695,8 +694,8 @@ def _block_coefficients(V, i0, nb, P, n_pts, alpha, method, CR, CI, OM, DN, j0, 
         for b in range(nb):
             su0[b] += U0[k, b]
             su1[b] += U1[k, b]
-            if OM[k, jo + b] > top[b]:
-                top[b] = OM[k, jo + b]
+            if OM[k, b] > top[b]:
+                top[b] = OM[k, b]
                 kmax[b] = k
     for b in range(nb):
         k = int(kmax[b])
@@ -723,29 +722,29 @@ def _block_coefficients(V, i0, nb, P, n_pts, alpha, method, CR, CI, OM, DN, j0, 
     if method == 0:
         for k in range(K):
             for b in range(nb):
-                CR[k, j0 + b] = m00[b] * U0[k, b] + m01[b] * U1[k, b] + OM[k, jo + b]
-                CI[k, j0 + b] = 0.0
+                CR[k, b] = m00[b] * U0[k, b] + m01[b] * U1[k, b] + OM[k, b]
+                CI[k, b] = 0.0
     elif method == 1:
         for k in range(K):
             for b in range(nb):
                 dx = m11[b]
                 dy = minr2[b]
-                CR[k, j0 + b] = (U0[k, b] * dx + U1[k, b] * dy) * m00[b] + OM[k, jo + b]
-                CI[k, j0 + b] = (U0[k, b] * dy - U1[k, b] * dx) * m00[b]
+                CR[k, b] = (U0[k, b] * dx + U1[k, b] * dy) * m00[b] + OM[k, b]
+                CI[k, b] = (U0[k, b] * dy - U1[k, b] * dx) * m00[b]
     else:
         for k in range(K):
             for b in range(nb):
                 dx = m11[b]
                 dy = minr2[b]
-                CR[k, j0 + b] = U0[k, b] * dx + U1[k, b] * dy
-                CI[k, j0 + b] = U0[k, b] * dy - U1[k, b] * dx
+                CR[k, b] = U0[k, b] * dx + U1[k, b] * dy
+                CI[k, b] = U0[k, b] * dy - U1[k, b] * dx
     for b in range(nb):
-        DN[j0 + b] = dd[b]
+        DN[b] = dd[b]
     fallback = 0
     for b in range(nb):
         if fix[b]:
             if _scalar_column(V[i0 + b, 0], V[i0 + b, 1], P, n_pts, alpha, method, omega, u, a, cc,
-                              CR, CI, OM, DN, j0 + b, jo + b):
+                              CR, CI, OM, DN, b):
                 fallback += 1
     return fallback
 
@@ -762,8 +761,8 @@ def _rigid(fx, fy, nd, qx, qy):
 
 
 @numba.njit(cache=True, error_model="numpy", fastmath=_FAST, inline="always")
-def _weighted_sum(C, c0, nb, Q, sx, sy):
-    """s[b] += sum_k C[k, c0 + b] q_k for b < nb: real coefficients times the targets.
+def _weighted_sum(C, nb, Q, sx, sy):
+    """s[b] += sum_k C[k, b] q_k for b < nb: real coefficients times the targets.
 
     The indices are unsigned (never negative here): with signed ones numba tests each for
     a negative wraparound, and these loops, like :func:`_block_apply`'s complex one, then ran
@@ -773,14 +772,14 @@ def _weighted_sum(C, c0, nb, Q, sx, sy):
         qy = Q[k, 1]
         for bs in range(nb):
             b = np.uintp(bs)
-            w = C[np.uintp(k), np.uintp(c0 + bs)]
+            w = C[np.uintp(k), b]
             sx[b] += w * qx
             sy[b] += w * qy
 
 
 @numba.njit(cache=True, error_model="numpy", fastmath=_FAST)
-def _block_apply(CR, CI, OM, DN, j0, jo, nb, Q, method, out, i0, fx, fy, gx, gy, real_only=False):
-    """f at points i0..i0+nb from the coefficient columns j0.. (OM: jo..); fx.. are (B,) scratch.
+def _block_apply(CR, CI, OM, DN, nb, Q, method, out, i0, fx, fy, gx, gy, real_only=False):
+    """f at points i0..i0+nb from columns 0..nb-1 of the coefficients (K, B); fx.. are (B,) scratch.
     ``real_only``: the coefficients are real (affine without a similarity fallback), CI is not read."""
     K = CR.shape[0]
     for b in range(nb):
@@ -794,21 +793,21 @@ def _block_apply(CR, CI, OM, DN, j0, jo, nb, Q, method, out, i0, fx, fy, gx, gy,
     rx = Q[0, 0] if method == 2 else 0.0
     ry = Q[0, 1] if method == 2 else 0.0
     if real_only:
-        _weighted_sum(CR, j0, nb, Q, fx, fy)
+        _weighted_sum(CR, nb, Q, fx, fy)
     else:
         for k in range(K):
             qx = Q[k, 0] - rx
             qy = Q[k, 1] - ry
             for bs in range(nb):
                 b = np.uintp(bs)  # unsigned indices: see _weighted_sum
-                cr = CR[np.uintp(k), np.uintp(j0 + bs)]
-                ci = CI[np.uintp(k), np.uintp(j0 + bs)]
+                cr = CR[np.uintp(k), b]
+                ci = CI[np.uintp(k), b]
                 fx[b] += qx * cr - qy * ci
                 fy[b] += qx * ci + qy * cr
     if method == 2:
-        _weighted_sum(OM, jo, nb, Q, gx, gy)
+        _weighted_sum(OM, nb, Q, gx, gy)
         for b in range(nb):
-            out[i0 + b, 0], out[i0 + b, 1] = _rigid(fx[b], fy[b], DN[j0 + b], gx[b], gy[b])
+            out[i0 + b, 0], out[i0 + b, 1] = _rigid(fx[b], fy[b], DN[b], gx[b], gy[b])
     else:
         for b in range(nb):
             out[i0 + b, 0] = fx[b]
@@ -827,7 +826,6 @@ def _deform_kernel(V, P, Q, n_pts, method, alpha, nchunks, out):
     m = V.shape[0]
     K = P.shape[0]
     nblocks = (m + _B - 1) // _B
-    zero = np.int64(0)
     fallback = 0
     for c in numba.prange(nchunks):
         CR = np.empty((K, _B))
@@ -838,9 +836,9 @@ def _deform_kernel(V, P, Q, n_pts, method, alpha, nchunks, out):
         for blk in range(c * nblocks // nchunks, (c + 1) * nblocks // nchunks):
             i0 = np.int64(blk) * _B
             nb = np.int64(min(_B, m - i0))
-            fallback += _block_coefficients(V, i0, nb, P, n_pts, alpha, method, CR, CI, OM, DN, zero, zero, U0, U1,
-                                            R, fix, omega, u, a, cc)
-            _block_apply(CR, CI, OM, DN, zero, zero, nb, Q, method, out, i0, R[0], R[1], R[2], R[3])
+            fallback += _block_coefficients(V, i0, nb, P, n_pts, alpha, method, CR, CI, OM, DN, U0, U1, R, fix,
+                                            omega, u, a, cc)
+            _block_apply(CR, CI, OM, DN, nb, Q, method, out, i0, R[0], R[1], R[2], R[3])
     return fallback
 
 
@@ -1041,7 +1039,6 @@ def _precompute_kernel(V, P, n_pts, method, alpha, nchunks, CR, CI, OM, DN):
     m = V.shape[0]
     K = P.shape[0]
     nblocks = (m + _B - 1) // _B
-    zero = np.int64(0)
     fallback = 0
     for c in numba.prange(nchunks):
         OMs = np.empty((K, _B))
@@ -1051,7 +1048,7 @@ def _precompute_kernel(V, P, n_pts, method, alpha, nchunks, CR, CI, OM, DN):
             nb = np.int64(min(_B, m - i0))
             OMb = OM[blk] if method == 2 else OMs
             fallback += _block_coefficients(V, i0, nb, P, n_pts, alpha, method, CR[blk], CI[blk], OMb, DN[blk],
-                                            zero, zero, U0, U1, R, fix, omega, u, a, cc)
+                                            U0, U1, R, fix, omega, u, a, cc)
     return fallback
 
 
@@ -1059,15 +1056,13 @@ def _precompute_kernel(V, P, n_pts, method, alpha, nchunks, CR, CI, OM, DN):
 def _apply_kernel(CR, CI, OM, DN, Q, method, real_only, nchunks, out):
     m = out.shape[0]
     nblocks = (m + _B - 1) // _B
-    zero = np.int64(0)
     for c in numba.prange(nchunks):
         R = np.empty((4, _B))
         for blk in range(c * nblocks // nchunks, (c + 1) * nblocks // nchunks):
             i0 = np.int64(blk) * _B
             nb = np.int64(min(_B, m - i0))
             OMb = OM[blk] if method == 2 else OM[0]
-            _block_apply(CR[blk], CI[blk], OMb, DN[blk], zero, zero, nb, Q, method, out, i0, R[0], R[1], R[2], R[3],
-                         real_only)
+            _block_apply(CR[blk], CI[blk], OMb, DN[blk], nb, Q, method, out, i0, R[0], R[1], R[2], R[3], real_only)
 
 
 class MLSCoefficients:
